@@ -1,0 +1,122 @@
+"""Paper-protocol metrics (GPI-Net / PointDSC): RE, TE, success, RR, inlier precision/recall/F1.
+
+RE = arccos((trace(R^T R_gt) - 1) / 2) in degrees, TE = |t - t_gt| in metres. A pair succeeds
+when RE < max_rotation_deg and TE < max_translation_m (indoor 15 deg / 0.3 m, outdoor 5 deg /
+0.6 m). RR is the share of successful pairs; mean RE/TE are taken over successful pairs only.
+IP/IR/F1 compare the chosen hypothesis' inlier labels with the ground-truth labels
+|T_gt p_src - p_tgt| < inlier threshold and are averaged over all pairs (an empty denominator
+counts as 0, as in the released evaluation code).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SUCCESS_THRESHOLDS = {'indoor': (15.0, 0.30), 'outdoor': (5.0, 0.60)}
+
+
+@dataclass(frozen=True)
+class PairMetrics:
+    """Metrics of one method on one pair."""
+
+    re_deg: float
+    te_m: float
+    success: bool
+    ip: float
+    ir: float
+    f1: float
+
+
+def success_thresholds(profile: str, max_rotation_deg: float | None = None,
+                       max_translation_m: float | None = None) -> tuple[float, float]:
+    """(RE degrees, TE metres) success thresholds of a profile, each overridable."""
+    if profile not in SUCCESS_THRESHOLDS:
+        raise ValueError(f'unknown profile {profile!r}: choose one of {tuple(SUCCESS_THRESHOLDS)}')
+    re_max, te_max = SUCCESS_THRESHOLDS[profile]
+    return (re_max if max_rotation_deg is None else float(max_rotation_deg),
+            te_max if max_translation_m is None else float(max_translation_m))
+
+
+def rotation_error_deg(R: np.ndarray, R_gt: np.ndarray) -> float:
+    """Geodesic angle between (3, 3) rotations in degrees; the cosine is clipped to [-1, 1]."""
+    cos = (np.trace(np.asarray(R).T @ np.asarray(R_gt)) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def translation_error(t: np.ndarray, t_gt: np.ndarray) -> float:
+    """Euclidean distance between (3,) translations in metres."""
+    return float(np.linalg.norm(np.asarray(t, float) - np.asarray(t_gt, float)))
+
+
+def pose_errors(T: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
+    """(RE degrees, TE metres) of a (4, 4) estimate against the (4, 4) ground truth."""
+    T, T_gt = np.asarray(T, float), np.asarray(T_gt, float)
+    if not np.all(np.isfinite(T)):
+        return float('inf'), float('inf')
+    return rotation_error_deg(T[:3, :3], T_gt[:3, :3]), translation_error(T[:3, 3], T_gt[:3, 3])
+
+
+def is_success(re_deg: float, te_m: float, max_rotation_deg: float,
+               max_translation_m: float) -> bool:
+    return bool(re_deg < max_rotation_deg and te_m < max_translation_m)
+
+
+def residuals(corr: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(K,) distances |T p_src - p_tgt| for (K, 6) correspondences [src xyz | tgt xyz]."""
+    corr = np.asarray(corr, dtype=np.float64)
+    T = np.asarray(T, dtype=np.float64)
+    moved = corr[:, :3] @ T[:3, :3].T + T[:3, 3]
+    return np.linalg.norm(moved - corr[:, 3:6], axis=1)
+
+
+def inlier_labels(corr: np.ndarray, T: np.ndarray, threshold: float) -> np.ndarray:
+    """(K,) bool: residual under `T` strictly below `threshold` (ground truth when T = T_gt)."""
+    if not np.all(np.isfinite(T)):
+        return np.zeros(len(corr), dtype=bool)
+    return residuals(corr, T) < threshold
+
+
+def inlier_scores(pred: np.ndarray, gt: np.ndarray) -> tuple[float, float, float]:
+    """(precision, recall, F1) of predicted (K,) bool labels against ground-truth (K,) labels."""
+    pred, gt = np.asarray(pred, dtype=bool), np.asarray(gt, dtype=bool)
+    if pred.shape != gt.shape:
+        raise ValueError(f'label shapes differ: predicted {pred.shape}, ground truth {gt.shape}')
+    tp = float(np.count_nonzero(pred & gt))
+    npred, ngt = float(np.count_nonzero(pred)), float(np.count_nonzero(gt))
+    precision = tp / npred if npred else 0.0
+    recall = tp / ngt if ngt else 0.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return precision, recall, f1
+
+
+def pair_metrics(T: np.ndarray, T_gt: np.ndarray, pred_inliers: np.ndarray,
+                 gt_inliers: np.ndarray, max_rotation_deg: float,
+                 max_translation_m: float) -> PairMetrics:
+    """All metrics of one estimate on one pair."""
+    re_deg, te_m = pose_errors(T, T_gt)
+    ip, ir, f1 = inlier_scores(pred_inliers, gt_inliers)
+    return PairMetrics(re_deg, te_m, is_success(re_deg, te_m, max_rotation_deg,
+                                                max_translation_m), ip, ir, f1)
+
+
+def summarize(rows: list[PairMetrics], times_s: list[float] | None = None) -> dict[str, float]:
+    """{'RR', 'RE', 'TE', 'IP', 'IR', 'F1', 'time_s'} over pairs; NaN where undefined.
+
+    RE/TE are means over successful pairs only; IP/IR/F1 means over all pairs; time_s the
+    median seconds per pair.
+    """
+    nan = float('nan')
+    if not rows:
+        return {'RR': nan, 'RE': nan, 'TE': nan, 'IP': nan, 'IR': nan, 'F1': nan, 'time_s': nan}
+    ok = [r for r in rows if r.success]
+    return {
+        'RR': len(ok) / len(rows),
+        'RE': float(np.mean([r.re_deg for r in ok])) if ok else nan,
+        'TE': float(np.mean([r.te_m for r in ok])) if ok else nan,
+        'IP': float(np.mean([r.ip for r in rows])),
+        'IR': float(np.mean([r.ir for r in rows])),
+        'F1': float(np.mean([r.f1 for r in rows])),
+        'time_s': float(np.median(times_s)) if times_s else nan,
+    }

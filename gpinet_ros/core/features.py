@@ -1,0 +1,61 @@
+"""Front end: downsampled cloud, normals and FPFH descriptors for a keypoint budget."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import GPINetConfig
+from .preprocess import preprocess
+
+
+@dataclass(frozen=True)
+class CloudFeatures:
+    """One cloud ready to be matched; reusable when the cloud is the next pair's target."""
+
+    points: np.ndarray      # (M, 3) float64 downsampled cloud
+    normals: np.ndarray     # (M, 3) float64, oriented towards the sensor origin
+    keypoints: np.ndarray   # (K,) int64 rows of `points` that carry a descriptor
+    fpfh: np.ndarray        # (K, 33) float32, L2-normalised rows
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def keypoint_xyz(self) -> np.ndarray:
+        return self.points[self.keypoints]
+
+
+def sample_keypoints(num_points: int, budget: int, seed: int) -> np.ndarray:
+    """Uniform random subset (sorted) of at most `budget` rows, deterministic per cloud size."""
+    if num_points <= budget:
+        return np.arange(num_points, dtype=np.int64)
+    rng = np.random.default_rng(seed + num_points)
+    return np.sort(rng.choice(num_points, size=budget, replace=False)).astype(np.int64)
+
+
+def compute_features(points: np.ndarray, config: GPINetConfig) -> CloudFeatures:
+    """Preprocess a raw (N, 3) cloud and describe its keypoints with FPFH."""
+    import time
+
+    import open3d as o3d
+
+    feat = config.features
+    t0 = time.perf_counter()
+    xyz = preprocess(points, config.preprocess)
+    t1 = time.perf_counter()
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(feat.normal_radius,
+                                                              feat.normal_max_nn))
+    # A consistent sign makes FPFH comparable across scans; sensors look from the origin.
+    pcd.orient_normals_towards_camera_location(np.zeros(3))
+    t2 = time.perf_counter()
+    keypoints = sample_keypoints(len(xyz), feat.num_keypoints, feat.seed)
+    fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+        pcd, o3d.geometry.KDTreeSearchParamHybrid(feat.fpfh_radius, feat.fpfh_max_nn),
+        keypoints.tolist())
+    desc = np.asarray(fpfh.data, dtype=np.float32).T          # (K, 33); Open3D gives (33, K)
+    desc /= np.maximum(np.linalg.norm(desc, axis=1, keepdims=True), 1e-12)
+    t3 = time.perf_counter()
+    timings = {'preprocess': 1e3 * (t1 - t0), 'normals': 1e3 * (t2 - t1),
+               'fpfh': 1e3 * (t3 - t2)}
+    return CloudFeatures(xyz, np.asarray(pcd.normals), keypoints, desc, timings)

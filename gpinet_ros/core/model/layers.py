@@ -1,0 +1,82 @@
+"""Shared building blocks on (B, C, N) feature maps: pre-activation conv, attention, shuffle."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+IN_EPS = 1e-3   # InstanceNorm eps used throughout PG-Net / GPI-Net
+
+
+def channel_shuffle(x: Tensor, groups: int) -> Tensor:
+    """(B, C, N) -> (B, C, N) with channels interleaved across `groups`."""
+    b, c, n = x.shape
+    return x.view(b, groups, c // groups, n).transpose(1, 2).reshape(b, c, n)
+
+
+def channel_stats(x: Tensor, dim: int) -> tuple[Tensor, Tensor]:
+    """Mean and std along `dim` (kept); eps inside the sqrt keeps the gradient finite."""
+    mean = x.mean(dim=dim, keepdim=True)
+    var = (x - mean).pow(2).mean(dim=dim, keepdim=True)
+    return mean, torch.sqrt(var + 1e-6)
+
+
+class PreActBlock(nn.Module):
+    """IN -> BN -> ReLU -> 1x1 Conv: (B, c_in, N) -> (B, c_out, N)."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.inorm = nn.InstanceNorm1d(c_in, eps=IN_EPS)
+        self.bn = nn.BatchNorm1d(c_in)
+        self.conv = nn.Conv1d(c_in, c_out, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv(torch.relu(self.bn(self.inorm(x))))
+
+
+class ChannelAttention(nn.Module):
+    """Gate per channel from mean and std over N: (B, C, N) -> (B, C, 1) in (0, 1)."""
+
+    def __init__(self, channels: int, reduction: int = 16) -> None:
+        super().__init__()
+        hidden = max(channels // reduction, 1)
+        self.fc1 = nn.Conv1d(channels, hidden, 1, bias=False)
+        self.fc2 = nn.Conv1d(hidden, channels, 1, bias=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        mean, std = channel_stats(x, dim=2)
+        return torch.sigmoid(self.fc2(torch.relu(self.fc1(mean)))
+                             + self.fc2(torch.relu(self.fc1(std))))
+
+
+class SpatialAttention(nn.Module):
+    """Gate per correspondence from mean and std over C: (B, C, N) -> (B, 1, N) in (0, 1)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv = nn.Conv1d(2, 1, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        mean, std = channel_stats(x, dim=1)
+        return torch.sigmoid(self.conv(torch.cat([mean, std], dim=1)))
+
+
+class ClassificationHead(nn.Module):
+    """Conv C -> h, ReLU, h -> h, ReLU, h -> 1: (B, C, N) -> logits (B, N)."""
+
+    def __init__(self, channels: int, hidden: int = 32) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Conv1d(channels, hidden, 1), nn.ReLU(),
+                                 nn.Conv1d(hidden, hidden, 1), nn.ReLU(),
+                                 nn.Conv1d(hidden, 1, 1))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.mlp(x).squeeze(1)
+
+
+def spatial_consistency(src: Tensor, tgt: Tensor, sigma_d: float) -> Tensor:
+    """M_sc = clamp(1 - (D_s - D_t)^2 / sigma_d^2, 0): (B, N, 3) x2 -> (B, N, N), no grad."""
+    with torch.no_grad():
+        d_s = torch.cdist(src, src)
+        d_t = torch.cdist(tgt, tgt)
+        return (1.0 - (d_s - d_t).pow(2) / sigma_d ** 2).clamp_min_(0.0)

@@ -1,0 +1,147 @@
+"""Ray-cast sensor models: a pinhole depth camera and a 64-beam spinning LiDAR.
+
+A pose is a 4x4 T_world_sensor. Scans come back in the sensor frame, as (noisy, clean) pairs of
+(M, 3) float64 arrays: clean points lie exactly on the mesh (used for overlap and tests), noisy
+ones are what a real sensor would report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import Scene
+
+
+def _to_world(pose: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return pose[:3, 3], dirs @ pose[:3, :3].T
+
+
+def _visible(scene: Scene, pose: np.ndarray, world_pts: np.ndarray, in_fov: np.ndarray,
+             tol: float) -> np.ndarray:
+    """in_fov points whose ray from the sensor hits nothing more than `tol` before them."""
+    vis = np.zeros(len(world_pts), dtype=bool)
+    idx = np.flatnonzero(in_fov)
+    if len(idx):
+        delta = world_pts[idx] - pose[:3, 3]
+        dist = np.linalg.norm(delta, axis=1)
+        t_hit = scene.cast(pose[:3, 3], delta / dist[:, None])
+        vis[idx] = t_hit >= dist - tol
+    return vis
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """Pinhole RGB-D-like depth sensor; frame x right, y down, z forward (OpenCV)."""
+
+    width: int = 320
+    height: int = 240
+    hfov_deg: float = 60.0
+    min_range: float = 0.3          # depth (z), metres
+    max_range: float = 5.0
+    # Kinect-style axial noise sigma(z) = a + b (z - 0.4)^2 (Nguyen et al. 2012), metres.
+    noise_a: float = 0.0012
+    noise_b: float = 0.0019
+    dropout: float = 0.02           # share of pixels lost at random
+    grazing_cos: float = 0.12       # returns at grazing incidence below this cosine are lost
+
+    @property
+    def focal(self) -> float:
+        return 0.5 * self.width / np.tan(np.radians(self.hfov_deg) / 2)
+
+    def directions(self) -> np.ndarray:
+        """(H*W, 3) rays in the camera frame with z = 1 (not unit)."""
+        u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+        f = self.focal
+        return np.stack([(u.ravel() - self.width / 2) / f, (v.ravel() - self.height / 2) / f,
+                         np.ones(u.size)], 1)
+
+    def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
+        d = self.directions()
+        norm = np.linalg.norm(d, axis=1)
+        unit = d / norm[:, None]
+        t = _cast_with_normals(scene, pose, unit, self.grazing_cos)
+        z = t / norm                                 # depth = range * cos(angle to axis)
+        keep = np.isfinite(z) & (z >= self.min_range) & (z <= self.max_range)
+        keep &= rng.random(len(z)) >= self.dropout
+        z = z[keep]
+        clean = d[keep] * z[:, None]
+        sigma = self.noise_a + self.noise_b * (z - 0.4) ** 2
+        z_noisy = z + sigma * rng.standard_normal(len(z))
+        return d[keep] * z_noisy[:, None], clean
+
+    def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
+                tol: float = 0.03) -> np.ndarray:
+        """(P,) bool: which world points this camera at `pose` would observe."""
+        p = (world_pts - pose[:3, 3]) @ pose[:3, :3]
+        z = p[:, 2]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            u = p[:, 0] / z * self.focal + self.width / 2
+            v = p[:, 1] / z * self.focal + self.height / 2
+        fov = (z >= self.min_range) & (z <= self.max_range)
+        fov &= (u >= 0) & (u < self.width) & (v >= 0) & (v < self.height)
+        return _visible(scene, pose, world_pts, fov, tol)
+
+
+def hdl64_elevations() -> np.ndarray:
+    """64 beam elevations (deg), denser upper block as on a Velodyne HDL-64E (KITTI)."""
+    return np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)])
+
+
+@dataclass(frozen=True)
+class SpinningLidar:
+    """64-beam rotating LiDAR; frame x forward, y left, z up (KITTI velodyne)."""
+
+    azimuth_steps: int = 2048
+    min_range: float = 2.5          # the ego vehicle hides the closest returns
+    max_range: float = 80.0
+    noise: float = 0.02             # range noise sigma, metres
+    dropout: float = 0.05
+    grazing_cos: float = 0.03
+
+    @property
+    def elevations(self) -> np.ndarray:
+        return np.radians(hdl64_elevations())
+
+    def directions(self) -> np.ndarray:
+        el = self.elevations
+        az = np.linspace(-np.pi, np.pi, self.azimuth_steps, endpoint=False)
+        e, a = np.meshgrid(el, az, indexing='ij')
+        return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)],
+                        -1).reshape(-1, 3)
+
+    def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
+        unit = self.directions()
+        t = _cast_with_normals(scene, pose, unit, self.grazing_cos)
+        keep = np.isfinite(t) & (t >= self.min_range) & (t <= self.max_range)
+        keep &= rng.random(len(t)) >= self.dropout
+        t = t[keep]
+        clean = unit[keep] * t[:, None]
+        noisy = unit[keep] * (t + self.noise * rng.standard_normal(len(t)))[:, None]
+        return noisy, clean
+
+    def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
+                tol: float = 0.1) -> np.ndarray:
+        p = (world_pts - pose[:3, 3]) @ pose[:3, :3]
+        r = np.linalg.norm(p, axis=1)
+        el = np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1, 1))
+        margin = np.radians(0.2)
+        fov = (r >= self.min_range) & (r <= self.max_range)
+        fov &= (el >= self.elevations.min() - margin) & (el <= self.elevations.max() + margin)
+        return _visible(scene, pose, world_pts, fov, tol)
+
+
+def _cast_with_normals(scene: Scene, pose: np.ndarray, unit_dirs: np.ndarray,
+                       grazing_cos: float) -> np.ndarray:
+    """Hit distances along unit sensor-frame rays; grazing returns become inf."""
+    import open3d as o3d
+
+    origin, dirs = _to_world(pose, unit_dirs)
+    rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], 1).astype(np.float32)
+    ans = scene.caster.cast_rays(o3d.core.Tensor(rays), nthreads=1)
+    t = ans['t_hit'].numpy().astype(np.float64)
+    n = ans['primitive_normals'].numpy().astype(np.float64)
+    cos = np.abs(np.einsum('ij,ij->i', n, dirs))
+    t[cos < grazing_cos] = np.inf
+    return t

@@ -1,0 +1,1 @@
+"""Thin rclpy layer: conversions, parameters, markers and the GPINetNode (imports rclpy)."""
