@@ -24,10 +24,19 @@ class NSMResult:
     agreement: Tensor       # (B,) share of strong hypotheses that agree with the chosen one
 
 
+def pairwise_distance(x: Tensor) -> Tensor:
+    """Exact Euclidean distances (B, N, 3) -> (B, N, N).
+
+    cdist's matmul shortcut loses centimetres at LiDAR ranges in float32, which is the size
+    of the inlier threshold indoors, so the direct form is used.
+    """
+    return torch.cdist(x, x, compute_mode='donot_use_mm_for_euclid_dist')
+
+
 def spatial_compatibility(src: Tensor, tgt: Tensor, sigma_d: float) -> Tensor:
     """M_sc[i, j] = max(0, 1 - (|s_i - s_j| - |t_i - t_j|)^2 / sigma_d^2): (B, N, N)."""
-    d_src = torch.cdist(src, src)
-    d_tgt = torch.cdist(tgt, tgt)
+    d_src = pairwise_distance(src)
+    d_tgt = pairwise_distance(tgt)
     return (1.0 - (d_src - d_tgt) ** 2 / sigma_d ** 2).clamp_min_(0.0)
 
 
@@ -59,7 +68,7 @@ def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_s
     num = max(1, min(max_seeds, int(round(N * ratio)), N))
     ranked = scores
     if nms:
-        near = torch.cdist(src, src) < radius                            # (B, N, N)
+        near = pairwise_distance(src) < radius                           # (B, N, N)
         neighbour_best = torch.where(near, scores.unsqueeze(1), torch.full_like(
             near, float('-inf'), dtype=scores.dtype)).amax(dim=2)        # (B, N)
         is_peak = scores >= neighbour_best

@@ -7,7 +7,8 @@ import math
 import torch
 from torch import Tensor, nn
 
-from .layers import IN_EPS, ChannelAttention, PreActBlock, SpatialAttention, channel_shuffle
+from .layers import (IN_EPS, ChannelAttention, Conv1x1, PreActBlock, SpatialAttention,
+                     channel_shuffle)
 
 
 class GDFA(nn.Module):
@@ -45,18 +46,18 @@ class SCNonLocal(nn.Module):
         half = channels // 2
         self.q, self.k, self.v = (PreActBlock(channels, channels) for _ in range(3))
         self.mlp = nn.Sequential(
-            nn.Conv1d(channels, half, 1), nn.InstanceNorm1d(half, eps=IN_EPS),
+            Conv1x1(channels, half), nn.InstanceNorm1d(half, eps=IN_EPS),
             nn.BatchNorm1d(half), nn.ReLU(),
-            nn.Conv1d(half, half, 1), nn.InstanceNorm1d(half, eps=IN_EPS),
+            Conv1x1(half, half), nn.InstanceNorm1d(half, eps=IN_EPS),
             nn.BatchNorm1d(half), nn.ReLU(),
-            nn.Conv1d(half, channels, 1))
+            Conv1x1(half, channels))
         self.ca = ChannelAttention(channels, reduction)
         self.sa = SpatialAttention()
         self.scale = 1.0 / math.sqrt(channels)
 
     def forward(self, f: Tensor, m_sc: Tensor) -> Tensor:
-        q, k, v = self.q(f), self.k(f), self.v(f)                     # (B, C, N)
-        att = torch.bmm(q.transpose(1, 2), k).mul_(self.scale) * m_sc  # (B, N, N)
+        q, k, v = self.q(f) * self.scale, self.k(f), self.v(f)        # (B, C, N)
+        att = torch.bmm(q.transpose(1, 2), k).mul_(m_sc)               # (B, N, N)
         att = torch.softmax(att, dim=-1)
         msg = self.mlp(torch.bmm(v, att.transpose(1, 2)))              # (B, C, N)
         msg = self.ca(msg) * msg
@@ -70,7 +71,7 @@ class ContextualEmbedding(nn.Module):
     def __init__(self, channels: int = 128, num_layers: int = 12, groups: int = 4,
                  reduction: int = 16, in_channels: int = 6) -> None:
         super().__init__()
-        self.stem = nn.Conv1d(in_channels, channels, 1)
+        self.stem = Conv1x1(in_channels, channels)
         self.gdfa = nn.ModuleList(GDFA(channels, groups) for _ in range(num_layers))
         self.nonlocal_layers = nn.ModuleList(
             SCNonLocal(channels, reduction) for _ in range(num_layers))

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from .layers import PreActBlock
+from .layers import Conv1x1, PreActBlock
 
 
 class CrossAttention(nn.Module):
@@ -15,8 +15,8 @@ class CrossAttention(nn.Module):
 
     def __init__(self, channels: int) -> None:
         super().__init__()
-        self.q = nn.Conv1d(channels, channels, 1)
-        self.kv = nn.Conv1d(channels, 2 * channels, 1)
+        self.q = Conv1x1(channels, channels)
+        self.kv = Conv1x1(channels, 2 * channels)
         self.out = PreActBlock(channels, channels)
         self.scale = 1.0 / math.sqrt(channels)
 

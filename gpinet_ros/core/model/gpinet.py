@@ -13,7 +13,7 @@ from .config import ModelConfig
 from .dmg import DMGBlock
 from .embedding import ContextualEmbedding
 from .gfa import GFABlock
-from .layers import ClassificationHead, spatial_consistency
+from .layers import ClassificationHead, Conv1x1, spatial_consistency
 from .oi import OIBlock
 
 
@@ -39,7 +39,7 @@ class GPINet(nn.Module):
         self.embedding = ContextualEmbedding(c, cfg.num_layers, cfg.groups,
                                              cfg.attention_reduction)
         self.head = ClassificationHead(c, cfg.head_channels)
-        self.guide = nn.Conv1d(7, 6, 1)                    # cat(c, r) -> embedding input
+        self.guide = Conv1x1(7, 6)                         # cat(c, r) -> embedding input
         self.oi = OIBlock(c) if cfg.oi_enabled else None
         self.gfa = GFABlock(c, cross=cfg.cross_enabled) if cfg.use_gfa else None
         self.dmg = DMGBlock(c, cfg.groups) if cfg.use_dmg else None
@@ -60,7 +60,7 @@ class GPINet(nn.Module):
             return {'logits': logits, 'logits1': logits, 'feats': self._norm(f),
                     'residuals': torch.zeros_like(logits)}
         logits1 = self.head(f1)
-        residuals = self._pass1_residuals(src, tgt, logits1, f1)      # (B, N), detached
+        residuals = self._pass1_residuals(src, tgt, logits1, f1, m_sc)  # (B, N), detached
         x2 = self.guide(torch.cat([x, residuals.unsqueeze(1)], dim=1))
         f2 = self._post(self.embedding(x2, m_sc))
         return {'logits': self.head(f2), 'logits1': logits1, 'feats': self._norm(f2),
@@ -98,7 +98,8 @@ class GPINet(nn.Module):
         return self.dmg(m1, m2, f) if self.dmg is not None else 0.5 * (m1 + m2)
 
     @torch.no_grad()
-    def _pass1_residuals(self, src: Tensor, tgt: Tensor, logits1: Tensor, f1: Tensor) -> Tensor:
+    def _pass1_residuals(self, src: Tensor, tgt: Tensor, logits1: Tensor, f1: Tensor,
+                          m_sc: Tensor) -> Tensor:
         """Best pass-1 NSM hypothesis -> |R p_s + t - p_t| (B, N) in metres.
 
         Residuals are invariant to the per-half centring, so centred clouds are used.
@@ -113,7 +114,7 @@ class GPINet(nn.Module):
         result = nsm.two_stage_nsm(src, tgt, scores, seeds, feats=feats,
                                    feat_sigma=self.feat_sigma, k1=cfg.k1, k2=cfg.k2,
                                    inlier_threshold=cfg.inlier_threshold, sigma_d=cfg.sigma_d,
-                                   power_iterations=cfg.power_iterations)
+                                   power_iterations=cfg.power_iterations, M_sc=m_sc)
         T = result.transform.to(src.dtype)                                   # (B, 4, 4)
         moved = src @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
         return (moved - tgt).norm(dim=-1)

@@ -6,6 +6,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .layers import Conv1x1
+
 
 class OIBlock(nn.Module):
     """Weighted global context, orthogonal split and fusion: (B, C, N) -> (B, C, N).
@@ -18,11 +20,11 @@ class OIBlock(nn.Module):
     def __init__(self, channels: int) -> None:
         super().__init__()
         quarter = max(channels // 4, 1)
-        self.weight_conv = nn.Conv1d(channels, 1, 1)
-        self.bottleneck = nn.Sequential(nn.Conv1d(channels, quarter, 1), nn.BatchNorm1d(quarter),
-                                        nn.ReLU(), nn.Conv1d(quarter, channels, 1))
-        self.fuse = nn.Sequential(nn.Conv1d(2 * channels, channels, 1), nn.BatchNorm1d(channels),
-                                  nn.ReLU(), nn.Conv1d(channels, channels, 1))
+        self.weight_conv = Conv1x1(channels, 1)
+        self.bottleneck = nn.Sequential(Conv1x1(channels, quarter), nn.BatchNorm1d(quarter),
+                                        nn.ReLU(), Conv1x1(quarter, channels))
+        self.fuse = nn.Sequential(Conv1x1(2 * channels, channels), nn.BatchNorm1d(channels),
+                                  nn.ReLU(), Conv1x1(channels, channels))
 
     def forward(self, f: Tensor) -> Tensor:
         w = torch.tanh(torch.relu(self.weight_conv(f)))                 # (B, 1, N)

@@ -1,0 +1,52 @@
+# Quick start: `make demo` (odometry on the bundled KITTI clip) and `make test` (the suite).
+# Both create .venv and install everything on first use; later runs skip what is done.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+STAMP_DEPS := $(VENV)/.deps-installed
+STAMP_BUILD := install/.colcon-built
+SOURCES := $(shell find gpinet_ros config launch weights -type f 2>/dev/null) setup.py setup.cfg package.xml
+# Each run gets its own DDS domain and never leaves the machine.
+ROS_ENV := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
+	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 200 + 10 ))}; \
+	source $(VENV)/bin/activate; export AMENT_PREFIX_PATH=$$VIRTUAL_ENV; \
+	source install/setup.bash
+PYTEST_ARGS ?=
+
+.PHONY: demo test build deps bench eval clean
+
+demo: $(STAMP_BUILD)
+	@$(ROS_ENV); gpinet-demo
+
+test: $(STAMP_BUILD)
+	@$(ROS_ENV); python -m pytest -q $(PYTEST_ARGS)
+
+bench: $(STAMP_BUILD)
+	@$(ROS_ENV); python benchmarks/bench_pipeline.py && python benchmarks/bench_model.py \
+		&& python benchmarks/bench_odometry.py
+
+eval: $(STAMP_BUILD)
+	@$(ROS_ENV); gpinet-eval --pairs data/pairs.json --json results/eval.json \
+		--plot results/rr_vs_correspondences.png
+
+build: $(STAMP_BUILD)
+deps: $(STAMP_DEPS)
+
+$(STAMP_DEPS): requirements.txt requirements-build.txt
+	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || apt-get install -y libusb-1.0-0 \
+		|| (apt-get update && apt-get install -y libusb-1.0-0)
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip wheel
+	$(VENV)/bin/pip install -q -r requirements.txt
+	# colcon needs setuptools<80, which torch's install has just bumped: pin it after.
+	$(VENV)/bin/pip install -q -r requirements-build.txt
+	@touch $@
+
+$(STAMP_BUILD): $(STAMP_DEPS) $(SOURCES)
+	@source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && \
+		colcon build --packages-select gpinet_ros --event-handlers console_cohesion- >/dev/null \
+		|| (echo 'colcon build failed; rerun: colcon build --packages-select gpinet_ros' && exit 1)
+	@touch $@
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,109 @@
+"""`gpinet-register SRC TGT`: register two point-cloud files without ROS."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+METHOD_CHOICES = ('gpinet', 'nsm')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='gpinet-register',
+        description='Register SRC onto TGT (.ply .pcd .bin .npy). Prints the 4x4 transform '
+                    'that maps SRC points into TGT\'s frame.')
+    p.add_argument('src')
+    p.add_argument('tgt')
+    p.add_argument('--profile', default='indoor',
+                   help='indoor | outdoor | a YAML/params file (default: indoor)')
+    p.add_argument('--method', choices=METHOD_CHOICES,
+                   help='inlier scorer for the NSM (default: from the profile)')
+    p.add_argument('--weights', help='GPI-Net weights file (.pt) for --method gpinet')
+    p.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                   help='override a config field, e.g. --set nsm.inlier_threshold=0.2')
+    p.add_argument('--gt', help='4x4 reference transform (text file) to report errors against')
+    p.add_argument('--json', action='store_true', help='print one JSON object')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .config import load_config, parse_override
+    from .io import read_points
+
+    try:
+        overrides = dict(parse_override(s) for s in args.set)
+        if args.method:
+            overrides['estimator.method'] = args.method
+        if args.weights:
+            overrides['estimator.weights'] = args.weights
+        config = load_config(args.profile, overrides)
+        src, tgt = read_points(args.src), read_points(args.tgt)
+        T_gt = _read_matrix(args.gt) if args.gt else None
+
+        from .pipeline import Registrator
+
+        result = Registrator(config).register(src, tgt)
+    except ValueError as exc:
+        print(f'gpinet-register: error: {exc}', file=sys.stderr)
+        return 2
+    report = {
+        'transform': result.transform.tolist(),
+        'success': result.success,
+        'message': result.message,
+        'method': result.method,
+        'num_correspondences': result.num_correspondences,
+        'num_inliers': result.num_inliers,
+        'inlier_ratio': result.inlier_ratio,
+        'agreement': result.agreement,
+        'timings_ms': {k: round(v, 2) for k, v in result.timings_ms.items()},
+    }
+    if T_gt is not None:
+        re, te = result.errors(T_gt)
+        report.update(rotation_error_deg=re, translation_error_m=te)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        _print_human(report)
+    if not result.success:
+        print(f'gpinet-register: registration rejected: {result.message}', file=sys.stderr)
+        return 1
+    return 0
+
+
+def _read_matrix(path: str) -> np.ndarray:
+    """A 4x4 matrix from a text file; a 3DMatch gt.log entry (header line + 4 rows) works."""
+    try:
+        rows = [r.split() for r in open(path).read().strip().splitlines()]
+    except OSError as exc:
+        raise ValueError(f'{path}: cannot read ({exc.strerror})') from None
+    rows = [r for r in rows if len(r) == 4][-4:]
+    try:
+        T = np.array(rows, dtype=np.float64)
+    except ValueError:
+        raise ValueError(f'{path}: not a 4x4 matrix') from None
+    if T.shape != (4, 4):
+        raise ValueError(f'{path}: not a 4x4 matrix')
+    return T
+
+
+def _print_human(report: dict) -> None:
+    np.set_printoptions(precision=6, suppress=True)
+    print(f'method      {report["method"]}   success {report["success"]}  ({report["message"]})')
+    print(f'inliers     {report["num_inliers"]} / {report["num_correspondences"]} '
+          f'(ratio {report["inlier_ratio"]:.3f}, hypothesis agreement {report["agreement"]:.2f})')
+    print('transform (src -> tgt)')
+    print(np.array(report['transform']))
+    if 'rotation_error_deg' in report:
+        print(f'error vs reference: rotation {report["rotation_error_deg"]:.3f} deg, '
+              f'translation {100 * report["translation_error_m"]:.2f} cm')
+    stages = ', '.join(f'{k} {v:.0f}' for k, v in report['timings_ms'].items())
+    print(f'timings ms  {stages}')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""Weights files: {'format', 'version', 'model_config', 'state_dict', 'meta'} via torch.save.
+
+Loading uses torch.load(weights_only=True), so a file carrying pickled code is refused, and
+the architecture is rebuilt from the stored ModelConfig (the weights fix the shape). Every
+failure is one ValueError line naming the file.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import torch
+from torch import nn
+
+from .config import ModelConfig
+from .gpinet import GPINet
+
+FORMAT = 'gpinet_ros.weights'
+VERSION = 1
+
+
+def save_weights(path: str | Path, model: GPINet, meta: Mapping[str, Any] | None = None) -> Path:
+    """Write model config + state dict (CPU tensors) + meta (plain types only). Atomic."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {'format': FORMAT, 'version': VERSION, 'model_config': model.config.to_dict(),
+               'state_dict': {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+               'meta': dict(meta or {})}
+    tmp = path.with_name(path.name + '.tmp')
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    return path
+
+
+def read_weights(path: str | Path) -> dict[str, Any]:
+    """Validated payload of a weights file (state dict on CPU); ValueError when unusable."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f'{path}: weights file not found')
+    try:
+        payload = torch.load(path, map_location='cpu', weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if 'weights only' in str(exc).lower() or 'weights_only' in str(exc).lower():
+            raise ValueError(f'{path}: refused, the file holds pickled objects other than '
+                             'tensors and plain containers') from None
+        raise ValueError(f'{path}: corrupt weights file ({_first_line(exc)})') from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError, KeyError,
+            IndexError, TypeError, AttributeError) as exc:
+        raise ValueError(f'{path}: truncated or corrupt weights file ({_first_line(exc)})') from None
+    if not isinstance(payload, dict) or payload.get('format') != FORMAT:
+        raise ValueError(f'{path}: not a gpinet_ros weights file (format != {FORMAT!r})')
+    if payload.get('version') != VERSION:
+        raise ValueError(f'{path}: weights format version {payload.get("version")!r} is not '
+                         f'supported (expected {VERSION})')
+    for key, kind in (('model_config', dict), ('state_dict', dict), ('meta', dict)):
+        if not isinstance(payload.get(key), kind):
+            raise ValueError(f'{path}: weights file lacks a valid {key!r} entry')
+    try:
+        payload['model_config'] = ModelConfig.from_dict(payload['model_config'])
+    except ValueError as exc:
+        raise ValueError(f'{path}: stored model config is invalid: {exc}') from None
+    for name, value in payload['state_dict'].items():
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f'{path}: state dict entry {name!r} is not a tensor')
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise ValueError(f'{path}: state dict entry {name!r} holds non-finite values')
+    return payload
+
+
+def load_weights(path: str | Path, device: str | torch.device = 'cpu') -> GPINet:
+    """Build a GPINet from the stored config, load the weights, eval mode, on `device`.
+
+    The stored meta is available as `model.weights_meta`.
+    """
+    payload = read_weights(path)
+    model = GPINet(payload['model_config'])
+    _load_state(model, payload['state_dict'], path)
+    model.weights_meta = payload['meta']
+    return model.to(device).eval()
+
+
+def load_model_into(model: GPINet, path: str | Path) -> dict[str, Any]:
+    """Load a weights file into an existing model; refuse when the stored config differs.
+
+    Returns the stored meta.
+    """
+    payload = read_weights(path)
+    differs = model.config.diff(payload['model_config'])
+    if differs:
+        detail = ', '.join(f'{k}: model {getattr(model.config, k)!r} vs file '
+                           f'{getattr(payload["model_config"], k)!r}' for k in differs)
+        raise ValueError(f'{path}: stored model config differs ({detail})')
+    _load_state(model, payload['state_dict'], path)
+    return payload['meta']
+
+
+def _load_state(model: nn.Module, state: dict, path: str | Path) -> None:
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    extra = sorted(set(state) - set(own))
+    shapes = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or extra or shapes:
+        parts = [f'{len(v)} {what} (e.g. {v[0]})' for what, v in
+                 (('missing', missing), ('unexpected', extra), ('mis-shaped', shapes)) if v]
+        raise ValueError(f'{path}: state dict does not match the model config: '
+                         + '; '.join(parts))
+    model.load_state_dict(state, strict=True)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:160] if text else type(exc).__name__

@@ -1,0 +1,131 @@
+"""Callback -> worker handoff: a newest-only slot and stamp-based pairing (no rclpy here).
+
+message_filters is not on PyPI, and its ApproximateTime policy would keep queues the node does
+not need: the node pairs by ``header.stamp`` itself and hands at most one job to the worker.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+import threading
+from typing import Any
+
+
+class LatestSlot:
+    """Holds at most one job; a new job replaces a pending one (counted in ``dropped``)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._item: Any = None
+        self.dropped = 0
+
+    def put(self, item: Any) -> bool:
+        """Store ``item``; True when it replaced a job the worker had not taken yet."""
+        with self._cv:
+            replaced = self._item is not None
+            self.dropped += int(replaced)
+            self._item = item
+            self._cv.notify()
+        return replaced
+
+    def take(self, timeout: float) -> Any:
+        """The pending job or None after ``timeout`` seconds (so the worker can see a stop)."""
+        with self._cv:
+            if self._item is None:
+                self._cv.wait(timeout)
+            item, self._item = self._item, None
+        return item
+
+    def clear(self) -> None:
+        with self._cv:
+            self._item = None
+
+    @property
+    def pending(self) -> int:
+        return int(self._item is not None)
+
+
+class StampPairer:
+    """Pairs source and target messages whose stamps (int ns) differ by at most ``slop_ns``.
+
+    Each side keeps up to ``buffer_size`` unpaired messages (the oldest is evicted and counted
+    in ``unpaired``). A message not newer than the last paired one of its side is out of order
+    or a duplicate and is refused (``stale``). With ``latch_target`` the newest target is a fixed
+    reference and every source pairs with it at once.
+    """
+
+    SOURCE, TARGET = 0, 1
+
+    def __init__(self, slop_ns: int, buffer_size: int = 10, latch_target: bool = False) -> None:
+        self.slop_ns, self.latch_target = int(slop_ns), latch_target
+        self._buffers = (deque(), deque())
+        self._buffer_size = buffer_size
+        self._last = [-1, -1]
+        self._latched: tuple[int, Any] | None = None
+        self.unpaired = 0
+        self.stale = 0
+
+    def reset(self) -> None:
+        for b in self._buffers:
+            b.clear()
+        self._last = [-1, -1]
+        self._latched = None
+
+    @property
+    def latched(self) -> Any:
+        return None if self._latched is None else self._latched[1]
+
+    def add(self, side: int, stamp_ns: int, item: Any) -> tuple[Any, Any] | None:
+        """Offer a message; returns (source, target) when it completes a pair, else None.
+
+        Raises ValueError (the reason) for a stale or duplicate stamp.
+        """
+        latched_map = self.latch_target and side == self.TARGET   # a re-sent map is fine
+        if stamp_ns <= self._last[side] and not latched_map:
+            self.stale += 1
+            kind = 'duplicate' if stamp_ns == self._last[side] else 'out-of-order'
+            raise ValueError(f'{kind} stamp {stamp_ns * 1e-9:.9f} s (last paired '
+                             f'{self._last[side] * 1e-9:.9f} s)')
+        if self.latch_target:
+            if side == self.TARGET:
+                self._latched = (stamp_ns, item)
+                self._last[side] = stamp_ns
+                return self._pair_buffered_source()
+            if self._latched is None:
+                self._push(side, stamp_ns, item)   # wait for the first target
+                return None
+            self._last[side] = stamp_ns
+            return item, self._latched[1]
+        other = self._buffers[1 - side]
+        best = min(other, key=lambda e: abs(e[0] - stamp_ns), default=None)
+        if best is None or abs(best[0] - stamp_ns) > self.slop_ns:
+            self._push(side, stamp_ns, item)
+            return None
+        while other and other[0][0] <= best[0]:           # older partners can never pair now
+            entry = other.popleft()
+            self.unpaired += int(entry is not best)
+        mine = self._buffers[side]
+        while mine and mine[0][0] < stamp_ns:
+            mine.popleft()
+            self.unpaired += 1
+        self._last[side], self._last[1 - side] = stamp_ns, best[0]
+        return (item, best[1]) if side == self.SOURCE else (best[1], item)
+
+    def _push(self, side: int, stamp_ns: int, item: Any) -> None:
+        buf = self._buffers[side]
+        if buf and buf[-1][0] == stamp_ns:              # same stamp again: keep the newer copy
+            buf.pop()
+        buf.append((stamp_ns, item))
+        while len(buf) > self._buffer_size:
+            buf.popleft()
+            self.unpaired += 1
+
+    def _pair_buffered_source(self) -> tuple[Any, Any] | None:
+        src = self._buffers[self.SOURCE]
+        if not src:
+            return None
+        stamp, item = src.pop()                          # the newest waiting source
+        self.unpaired += len(src)
+        src.clear()
+        self._last[self.SOURCE] = stamp
+        return item, self._latched[1]

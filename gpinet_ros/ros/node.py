@@ -1,0 +1,453 @@
+"""GPINetNode (``gpinet_register``): pair registration or scan-to-scan odometry over ROS 2.
+
+Subscription callbacks only pair messages by stamp and hand the newest job to one worker
+thread (``LatestSlot``); all Open3D / torch work happens there. A failed registration publishes
+nothing and says why on /diagnostics and in the log; an exception in the worker is logged with
+its context and the node keeps serving.
+
+Pair mode:     source_points + target_points -> transform, correspondences, aligned_points
+Odometry mode: points -> odometry (+ /tf odom -> base when tf2_msgs is importable)
+Both:          /diagnostics, reset (std_srvs/Trigger), validated runtime parameter updates
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import sys
+import threading
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from gpinet_ros.core.config import flatten
+from gpinet_ros.ros.conversions import (cloud_to_xyz, matrix_to_odometry, matrix_to_transform,
+                                        stamp_to_ns, xyz_to_cloud)
+from gpinet_ros.ros.handoff import LatestSlot, StampPairer
+from gpinet_ros.ros.markers import correspondence_markers
+from gpinet_ros.ros.params import apply_updates, declare_config
+
+NODE_NAME = 'gpinet_register'
+_LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR}
+
+
+@dataclass
+class _Job:
+    kind: str               # 'pair' | 'odometry'
+    generation: int         # reset() bumps it; results of older jobs are discarded
+    msgs: tuple             # (source, target) or (scan,)
+    received: float         # time.monotonic() at the callback
+
+
+def _step_covariance(result: Any, inlier_threshold: float) -> np.ndarray:
+    """Heuristic (6, 6) covariance of one scan-to-scan step (x y z rx ry rz).
+
+    sigma_t = inlier threshold / sqrt(inliers) (>= 1 cm), sigma_r = sigma_t / 10 m lever arm:
+    a documented stand-in until the core exposes the ICP Hessian.
+    """
+    sigma_t = max(inlier_threshold / np.sqrt(max(result.num_inliers, 1)), 0.01)
+    return np.diag([sigma_t ** 2] * 3 + [(sigma_t / 10.0) ** 2] * 3)
+
+
+class GPINetNode(Node):
+    """The registration node; see the module docstring for topics and behaviour."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        from gpinet_ros.core.pipeline import OdometryEstimator, Registrator   # torch: slow
+
+        self._Registrator = Registrator
+        self._core, self._cfg = declare_config(self)
+        self._registrator = Registrator(self._core)
+        self._odometry = OdometryEstimator(self._registrator)
+        self._fallback = self._registrator.fallback_reason
+        if self._fallback:
+            self.get_logger().warning(self._fallback)
+        self._pending_core = None                       # set by post-set, applied by the worker
+        self._lock = threading.Lock()
+        self._slot = LatestSlot()
+        self._stop = threading.Event()
+        self._generation = 0
+        self._stats: dict[str, Any] = {
+            'received': 0, 'processed': 0, 'published': 0, 'failed': 0, 'skipped': 0,
+            'errors': 0, 'stale': 0}
+        self._last: dict[str, Any] = {'level': 'ok', 'message': 'waiting for input'}
+        self._warned_frames: set[tuple[str, str]] = set()
+        self._tgt_cache: tuple[Any, Any] | None = None      # (target msg, its CloudFeatures)
+        self._odom_last_stamp = -1
+        self._odom_cov = np.zeros((6, 6))
+        self._odom_prev: tuple[int, np.ndarray] | None = None
+        self._make_io()
+        self.add_on_set_parameters_callback(self._validate_params)
+        self.add_post_set_parameters_callback(self._apply_params)
+        self.create_service(Trigger, 'reset', self._on_reset)
+        self.create_timer(self._cfg.diagnostics_period, self._publish_diagnostics)
+        self._worker = threading.Thread(target=self._work, name='gpinet_worker', daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'{NODE_NAME} ready: mode {self._cfg.mode}, profile {self._core.profile}, '
+            f'estimator {self._registrator.method}, '
+            f'{"reliable" if self._cfg.qos.reliable else "best-effort"} inputs')
+
+    # --- setup ------------------------------------------------------------------------------------
+    def _make_io(self) -> None:
+        cfg = self._cfg
+        if cfg.qos.reliable:
+            qos = QoSProfile(depth=cfg.qos.depth, reliability=ReliabilityPolicy.RELIABLE)
+        else:
+            qos = QoSProfile(depth=cfg.qos.depth, reliability=qos_profile_sensor_data.reliability,
+                             durability=qos_profile_sensor_data.durability)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._tf_pub = None
+        if cfg.mode == 'pair':
+            self._pairer = StampPairer(int(cfg.sync.slop * 1e9), cfg.sync.buffer_size,
+                                       cfg.sync.latch_target)
+            self._transform_pub = self.create_publisher(TransformStamped, 'transform', 10)
+            self._marker_pub = self.create_publisher(MarkerArray, 'correspondences', 10)
+            self._aligned_pub = self.create_publisher(PointCloud2, 'aligned_points', 5)
+            self.create_subscription(PointCloud2, 'source_points',
+                                     lambda m: self._on_pair_input(StampPairer.SOURCE, m), qos)
+            self.create_subscription(PointCloud2, 'target_points',
+                                     lambda m: self._on_pair_input(StampPairer.TARGET, m), qos)
+        else:
+            self._odom_pub = self.create_publisher(Odometry, 'odometry', 10)
+            self.create_subscription(PointCloud2, 'points', self._on_scan, qos)
+            if cfg.publish_tf:
+                self._tf_pub = self._make_tf_publisher()
+
+    def _make_tf_publisher(self) -> Any:
+        try:
+            from tf2_msgs.msg import TFMessage     # absent from the PyPI wheels: TF is optional
+        except ImportError:
+            self.get_logger().warning('publish_tf: tf2_msgs is not installed, no /tf is '
+                                      'broadcast (odometry is still published)')
+            return None
+        self._TFMessage = TFMessage
+        return self.create_publisher(TFMessage, '/tf', 100)
+
+    # --- callbacks (executor thread): O(1), never block -------------------------------------------
+    def _on_pair_input(self, side: int, msg: PointCloud2) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._stats['received'] += 1
+            try:
+                pair = self._pairer.add(side, stamp_to_ns(msg.header.stamp), msg)
+            except ValueError as exc:
+                self._stats['stale'] += 1
+                which = 'source' if side == StampPairer.SOURCE else 'target'
+                self.get_logger().warning(f'{which} cloud dropped: {exc}',
+                                          throttle_duration_sec=2.0)
+                return
+            if pair is not None:
+                self._slot.put(_Job('pair', self._generation, pair, now))
+
+    def _on_scan(self, msg: PointCloud2) -> None:
+        now = time.monotonic()
+        stamp = stamp_to_ns(msg.header.stamp)
+        with self._lock:
+            self._stats['received'] += 1
+            if stamp <= self._odom_last_stamp:
+                self._stats['stale'] += 1
+                kind = 'duplicate' if stamp == self._odom_last_stamp else 'out-of-order'
+                self.get_logger().warning(f'scan dropped: {kind} stamp {stamp * 1e-9:.9f} s '
+                                          '(call reset after a time jump)',
+                                          throttle_duration_sec=2.0)
+                return
+            self._odom_last_stamp = stamp
+            self._slot.put(_Job('odometry', self._generation, (msg,), now))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        with self._lock:
+            self._generation += 1
+            self._slot.clear()
+            self._odom_last_stamp = -1
+            if self._cfg.mode == 'pair':
+                self._pairer.reset()
+        response.success = True
+        response.message = ('trajectory reset' if self._cfg.mode == 'odometry'
+                            else 'pair buffers and latched target cleared')
+        self.get_logger().info(f'reset: {response.message}')
+        return response
+
+    def _validate_params(self, params: list) -> SetParametersResult:
+        try:
+            apply_updates(self._pending_core or self._core, self._cfg, params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_params(self, params: list) -> None:
+        base = self._pending_core or self._core
+        core, cfg = apply_updates(base, self._cfg, params)
+        self._cfg = cfg
+        if self._cfg.mode == 'pair':
+            with self._lock:
+                self._pairer.slop_ns = int(cfg.sync.slop * 1e9)
+                self._pairer.latch_target = cfg.sync.latch_target
+        if core is not base:
+            self._pending_core = core               # the worker rebuilds between jobs
+        names = ', '.join(f'{p.name}={p.value!r}' for p in params)
+        self.get_logger().info(f'parameters updated: {names}')
+
+    # --- worker thread ----------------------------------------------------------------------------
+    def _work(self) -> None:
+        seen_generation = 0
+        while not self._stop.is_set():
+            job = self._slot.take(timeout=0.1)
+            if job is None:
+                continue
+            try:
+                self._apply_pending_core()
+                if job.generation != seen_generation:
+                    seen_generation = job.generation
+                    self._reset_state()
+                if job.kind == 'pair':
+                    self._run_pair(job)
+                else:
+                    self._run_odometry(job)
+            except ValueError as exc:                       # unusable input: skip it
+                self._count('skipped')
+                self._report('warn', f'{job.kind} input skipped: {exc}')
+            except Exception as exc:  # noqa: BLE001 - the worker must survive anything
+                if self._stop.is_set():
+                    break
+                self._count('errors')
+                self.get_logger().error(
+                    f'worker exception on {job.kind} job ({self._describe(job)}): '
+                    f'{type(exc).__name__}: {exc}', throttle_duration_sec=1.0)
+                self._report('error', f'internal error: {type(exc).__name__}: {exc}',
+                             log=False)
+
+    def _apply_pending_core(self) -> None:
+        core, self._pending_core = self._pending_core, None
+        if core is None:
+            return
+        old = self._registrator
+        self._registrator = self._Registrator(core, scorer=old.scorer)
+        self._odometry.registrator = self._registrator  # the trajectory is kept
+        self._core = core
+        self._tgt_cache = None                          # its features used the old settings
+
+    def _reset_state(self) -> None:
+        self._odometry.reset()
+        self._odom_cov = np.zeros((6, 6))
+        self._odom_prev = None
+        self._tgt_cache = None
+
+    def _run_pair(self, job: _Job) -> None:
+        src_msg, tgt_msg = job.msgs
+        limit = self._core.preprocess.max_points
+        t0 = time.perf_counter()
+        src_xyz = self._convert(src_msg, 'source', limit)
+        if self._tgt_cache is not None and self._tgt_cache[0] is tgt_msg:
+            tgt_f = self._tgt_cache[1]                  # latched map: features computed once
+        else:
+            tgt_f = self._features(self._convert(tgt_msg, 'target', limit), 'target')
+            self._tgt_cache = (tgt_msg, tgt_f)
+        convert_ms = 1e3 * (time.perf_counter() - t0)
+        src_f = self._features(src_xyz, 'source')
+        result = self._registrator.register_features(src_f, tgt_f)
+        src_frame, tgt_frame = src_msg.header.frame_id, tgt_msg.header.frame_id
+        self._note_frames(src_frame, tgt_frame)
+        if not self._accept(job, result, convert_ms):
+            return
+        stamp = src_msg.header.stamp
+        T = result.transform
+        self._transform_pub.publish(matrix_to_transform(T, stamp, tgt_frame, src_frame))
+        cfg = self._cfg
+        if cfg.markers.enabled:
+            self._marker_pub.publish(correspondence_markers(
+                result.correspondences, result.inlier_mask, T, tgt_frame, stamp,
+                cfg.markers.max_lines, cfg.markers.line_width))
+        if cfg.publish_aligned:
+            aligned = src_xyz @ T[:3, :3].T + T[:3, 3]
+            self._aligned_pub.publish(xyz_to_cloud(aligned, tgt_frame, stamp))
+        self._published(job, result, convert_ms)
+
+    def _run_odometry(self, job: _Job) -> None:
+        (msg,) = job.msgs
+        t0 = time.perf_counter()
+        xyz = self._convert(msg, 'scan', self._core.preprocess.max_points)
+        convert_ms = 1e3 * (time.perf_counter() - t0)
+        step = self._odometry.update(xyz)
+        if step.result is not None and not self._accept(job, step.result, convert_ms):
+            return
+        if job.generation != self._generation:
+            return
+        cfg = self._cfg
+        child = cfg.base_frame or msg.header.frame_id
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if step.result is not None:
+            R = step.pose[:3, :3]
+            cov = _step_covariance(step.result, self._core.nsm.inlier_threshold)
+            rot = np.kron(np.eye(2), R)                 # step noise expressed in the odom frame
+            self._odom_cov = self._odom_cov + rot @ cov @ rot.T
+        odom = matrix_to_odometry(step.pose, msg.header.stamp, cfg.odom_frame, child,
+                                  self._odom_cov)
+        if self._odom_prev is not None and step.result is not None:
+            self._fill_twist(odom, step.result.transform, stamp_ns - self._odom_prev[0])
+        self._odom_prev = (stamp_ns, step.pose)
+        self._odom_pub.publish(odom)
+        if self._tf_pub is not None and cfg.publish_tf:
+            tf = matrix_to_transform(step.pose, msg.header.stamp, cfg.odom_frame, child)
+            self._tf_pub.publish(self._TFMessage(transforms=[tf]))
+        self._published(job, step.result, convert_ms)
+
+    # --- worker helpers ---------------------------------------------------------------------------
+    def _convert(self, msg: PointCloud2, what: str, limit: int) -> np.ndarray:
+        try:
+            return cloud_to_xyz(msg, max_points=limit)
+        except ValueError as exc:
+            raise ValueError(f'{what} cloud ({msg.header.frame_id or "no frame"}): {exc}') from None
+
+    def _features(self, xyz: np.ndarray, what: str) -> Any:
+        try:
+            return self._registrator.features(xyz)
+        except ValueError as exc:
+            raise ValueError(f'{what} cloud: {exc}') from None
+
+    def _accept(self, job: _Job, result: Any, convert_ms: float) -> bool:
+        """False (and reported) when the result must not be published."""
+        self._count('processed')
+        if job.generation != self._generation:
+            return False                                # a reset came in meanwhile
+        if not result.success:
+            self._count('failed')
+            self._report('warn', f'registration failed, nothing published: {result.message}',
+                         result=result, convert_ms=convert_ms)
+            return False
+        return True
+
+    def _published(self, job: _Job, result: Any, convert_ms: float) -> None:
+        self._count('published')
+        latency = 1e3 * (time.monotonic() - job.received)
+        msg = result.message if result is not None else 'first scan: odometry origin'
+        self._report('ok', msg, result=result, convert_ms=convert_ms, latency_ms=latency,
+                     log=False)
+
+    @staticmethod
+    def _fill_twist(odom: Odometry, T_prev_curr: np.ndarray, dt_ns: int) -> None:
+        if dt_ns <= 0:
+            return
+        dt = dt_ns * 1e-9
+        v = T_prev_curr[:3, 3] / dt
+        R = T_prev_curr[:3, :3]
+        angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        w = axis / (2 * np.sin(angle)) * angle / dt if angle > 1e-9 else axis / (2 * dt)
+        t = odom.twist.twist
+        t.linear.x, t.linear.y, t.linear.z = (float(x) for x in v)
+        t.angular.x, t.angular.y, t.angular.z = (float(x) for x in w)
+
+    def _note_frames(self, src_frame: str, tgt_frame: str) -> None:
+        key = (src_frame, tgt_frame)
+        if src_frame != tgt_frame and key not in self._warned_frames:
+            self._warned_frames.add(key)
+            self.get_logger().warning(
+                f'source frame {src_frame!r} and target frame {tgt_frame!r} differ and no TF '
+                'lookup is done: registering the clouds as given; transform maps '
+                f'{src_frame!r} into {tgt_frame!r}')
+
+    def _describe(self, job: _Job) -> str:
+        parts = []
+        for m in job.msgs:
+            h = m.header
+            parts.append(f'{h.frame_id or "?"}@{h.stamp.sec}.{h.stamp.nanosec:09d} '
+                         f'{m.width}x{m.height}')
+        return ', '.join(parts)
+
+    def _count(self, key: str) -> None:
+        with self._lock:
+            self._stats[key] += 1
+
+    def _report(self, level: str, message: str, result: Any = None, convert_ms: float = 0.0,
+                latency_ms: float | None = None, log: bool = True) -> None:
+        """Record the latest outcome, log it (warnings throttled) and publish /diagnostics."""
+        last: dict[str, Any] = {'level': level, 'message': message}
+        if result is not None:
+            last.update(result.confidence())
+            last['num_correspondences'] = result.num_correspondences
+            last.update({f'time_{k}_ms': round(v, 1) for k, v in result.timings_ms.items()})
+        last['time_convert_ms'] = round(convert_ms, 1)
+        if latency_ms is not None:
+            last['latency_ms'] = round(latency_ms, 1)
+        with self._lock:
+            self._last = last
+        if log and level != 'ok':
+            self.get_logger().warning(message, throttle_duration_sec=1.0)
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            values = dict(self._stats, dropped=self._slot.dropped, pending=self._slot.pending)
+            if self._cfg.mode == 'pair':
+                values['unpaired'] = self._pairer.unpaired
+            last = dict(self._last)
+        level, message = last.pop('level'), last.pop('message')
+        if self._fallback:
+            level = 'warn' if level == 'ok' else level
+            message = f'{message} [{self._fallback}]'
+        values.update(last, mode=self._cfg.mode, estimator=self._registrator.method)
+        status = DiagnosticStatus(level=_LEVEL[level], name=f'{NODE_NAME}: registration',
+                                  message=message[:500], hardware_id=self.get_name(),
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in
+                                          values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        try:
+            self._diag_pub.publish(msg)
+        except Exception:  # noqa: BLE001 - the context may be going down at shutdown
+            pass
+
+    # --- teardown ---------------------------------------------------------------------------------
+    def destroy_node(self) -> None:
+        self._stop.set()
+        if self._worker.is_alive():
+            self._worker.join(timeout=10.0)
+        super().destroy_node()
+
+    def config_snapshot(self) -> dict[str, Any]:
+        """Flat view of both configs (for tests and introspection)."""
+        return {**flatten(self._cfg), **flatten(self._core)}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``register_node``: spin until Ctrl-C / shutdown; 1 when startup fails."""
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # noqa: BLE001 - e.g. a missing --params-file
+        print(f'{NODE_NAME}: cannot initialise ROS: {exc}'.splitlines()[0], file=sys.stderr)
+        return 1
+    node = None
+    code = 0
+    try:
+        node = GPINetNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        text = ' '.join(str(exc).split())
+        rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start: {text}')
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

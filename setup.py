@@ -1,0 +1,40 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'gpinet_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/weights', glob('weights/*.pt') + glob('weights/*.md')),
+        ('share/' + package_name + '/data', glob('data/*.json') + glob('data/*.md')),
+        ('share/' + package_name + '/data/kitti_clip', glob('data/kitti_clip/*.json')
+         + glob('data/kitti_clip/LICENSE*')),
+        ('share/' + package_name + '/data/kitti_clip/velodyne', glob('data/kitti_clip/velodyne/*')),
+        ('share/' + package_name + '/data/3dmatch_redkitchen', glob('data/3dmatch_redkitchen/*')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='gpinet_ros maintainers',
+    maintainer_email='maintainers@gpinet-ros.dev',
+    description='Learned point-cloud registration (GPI-Net) for ROS 2',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'register_node = gpinet_ros.ros.node:main',
+            'gpinet-player = gpinet_ros.ros.player:main',
+            'gpinet-demo = gpinet_ros.demo:main',
+            'gpinet-register = gpinet_ros.core.cli:main',
+            'gpinet-eval = gpinet_ros.core.evaluation.evaluate:main',
+            'gpinet-train = gpinet_ros.core.train:main',
+            'gpinet-make-data = gpinet_ros.core.data:main',
+        ],
+    },
+)

@@ -1,0 +1,77 @@
+"""Network-free pipeline on the bundled real scans, against their ground truth / reference."""
+
+import numpy as np
+import pytest
+
+from gpinet_ros.core.config import profile_config
+from gpinet_ros.core.geometry import invert, make_transform, random_rotation, transform_points
+from gpinet_ros.core.pipeline import Registrator
+
+INDOOR = (15.0, 0.30)        # degrees, metres: the 3DMatch protocol
+OUTDOOR = (5.0, 0.60)        # the KITTI protocol
+
+
+def _check(result, T_gt, bounds):
+    re, te = result.errors(T_gt)
+    assert result.success, result.message
+    assert re < bounds[0] and te < bounds[1], (re, te, result.message)
+
+
+@pytest.fixture(scope='module')
+def indoor():
+    return Registrator(profile_config('indoor'))
+
+
+@pytest.fixture(scope='module')
+def outdoor():
+    return Registrator(profile_config('outdoor'))
+
+
+def test_3dmatch_pair(indoor, threedmatch_pair):
+    src, tgt, T = threedmatch_pair
+    _check(indoor.register(src, tgt), T, INDOOR)
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_3dmatch_pair_after_random_rotation(indoor, threedmatch_pair, seed):
+    # Rotating the source about all axes by R changes the truth to T R^-1: a rotation-
+    # invariant front end plus NSM must not care.
+    src, tgt, T = threedmatch_pair
+    R = make_transform(random_rotation(np.random.default_rng(seed)))
+    _check(indoor.register(transform_points(R, src), tgt), T @ invert(R), INDOOR)
+
+
+def test_kitti_consecutive_pairs(outdoor, kitti_scans):
+    scans, ref = kitti_scans
+    for j in range(1, len(scans)):
+        _check(outdoor.register(scans[j], scans[j - 1]), ref[f'{j}_to_{j - 1}'], OUTDOOR)
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_kitti_pair_after_yaw_up_to_180(outdoor, kitti_scans, seed):
+    scans, ref = kitti_scans
+    rng = np.random.default_rng(seed)
+    R = make_transform(random_rotation(rng, 180.0, axis=np.array([0.0, 0.0, 1.0])))
+    j = 1 + seed * 2
+    _check(outdoor.register(transform_points(R, scans[j]), scans[j - 1]),
+           ref[f'{j}_to_{j - 1}'] @ invert(R), OUTDOOR)
+
+
+def test_kitti_two_scans_apart_reuses_no_state(outdoor, kitti_scans):
+    scans, ref = kitti_scans
+    T = ref['1_to_0'] @ ref['2_to_1']
+    _check(outdoor.register(scans[2], scans[0]), T, OUTDOOR)
+
+
+def test_identical_clouds_give_identity_with_high_confidence(indoor, threedmatch_pair):
+    src = threedmatch_pair[0]
+    result = indoor.register(src, src)
+    assert result.success and result.inlier_ratio > 0.9 and result.agreement > 0.9
+    np.testing.assert_allclose(result.transform, np.eye(4), atol=1e-3)
+
+
+def test_per_stage_timings_reported(indoor, threedmatch_pair):
+    src, tgt, _ = threedmatch_pair
+    t = indoor.register(src, tgt).timings_ms
+    for stage in ('src_fpfh', 'tgt_fpfh', 'match', 'estimate', 'icp', 'total'):
+        assert t[stage] >= 0
