@@ -167,9 +167,10 @@ def profile_config(profile: str) -> GPINetConfig:
         return GPINetConfig(
             profile='outdoor',
             preprocess=PreprocessConfig(voxel_size=0.30, min_range=2.0, max_range=80.0),
-            features=FeatureConfig(normal_radius=0.9, normal_max_nn=20, fpfh_radius=1.5,
-                                   fpfh_max_nn=40, num_keypoints=2000),
-            nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6),
+            # Neighbourhood sizes drive the FPFH cost: budgeted for <= 150 ms per scan.
+            features=FeatureConfig(normal_radius=0.9, normal_max_nn=15, fpfh_radius=1.5,
+                                   fpfh_max_nn=25, num_keypoints=1500),
+            nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6, max_seeds=100),
             refine=RefineConfig(max_correspondence_distance=1.0, max_correction_m=2.0),
         )
     raise ValueError(f'unknown profile {profile!r}: choose one of {PROFILES} or a YAML file')

@@ -19,6 +19,7 @@ class CloudFeatures:
     keypoints: np.ndarray   # (K,) int64 rows of `points` that carry a descriptor
     fpfh: np.ndarray        # (K, 33) float32, L2-normalised rows
     timings_ms: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # e.g. the ICP cloud
 
     @property
     def keypoint_xyz(self) -> np.ndarray:

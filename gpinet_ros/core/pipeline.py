@@ -19,7 +19,7 @@ from .correspondences import correspondence_xyz, match_features
 from .features import CloudFeatures, compute_features
 from .geometry import pose_errors, transform_points
 from .nsm import refine_pose, select_seeds, spatial_compatibility, spectral_scores, two_stage_nsm
-from .refine import icp_refine
+from .refine import icp_cloud, icp_refine
 from .resources import share_path
 
 
@@ -174,7 +174,11 @@ class Registrator:
         ref = self.config.refine
         if ref.icp == 'none':
             return T, 'no icp'
-        T_icp, ok = icp_refine(src.points, tgt.points, T, ref, self.config.preprocess.voxel_size)
+        voxel = self.config.preprocess.voxel_size
+        for f in (src, tgt):
+            if 'icp' not in f.cache:
+                f.cache['icp'] = icp_cloud(f.points, voxel)
+        T_icp, ok = icp_refine(src.cache['icp'], tgt.cache['icp'], T, ref)
         return (T_icp, 'icp') if ok else (T, 'icp rejected')
 
     def _result(self, corr: np.ndarray, T: np.ndarray, agreement: float, timings: dict,

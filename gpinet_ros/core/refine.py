@@ -10,10 +10,19 @@ from .geometry import pose_errors
 _TYPES = {'gicp': 'GICP', 'plane_icp': 'PLANE_ICP', 'icp': 'ICP'}
 
 
-def icp_refine(src_xyz: np.ndarray, tgt_xyz: np.ndarray, T_init: np.ndarray,
-               config: RefineConfig, voxel_size: float,
+def icp_cloud(xyz: np.ndarray, voxel_size: float, num_threads: int = 2):
+    """small_gicp cloud (normals + covariances) and its KD-tree; cache it with the features so
+    a scan that is the next pair's target is prepared once."""
+    import small_gicp
+
+    return small_gicp.preprocess_points(np.ascontiguousarray(xyz, dtype=np.float64),
+                                        downsampling_resolution=voxel_size,
+                                        num_threads=num_threads)
+
+
+def icp_refine(src_cloud, tgt_cloud, T_init: np.ndarray, config: RefineConfig,
                num_threads: int = 2) -> tuple[np.ndarray, bool]:
-    """Refine T_init (maps src into tgt). Returns (T, accepted).
+    """Refine T_init (maps src into tgt) on clouds from icp_cloud. Returns (T, accepted).
 
     The correction is rejected (T_init returned, accepted False) when ICP does not converge
     or moves the estimate further than max_correction_*: then ICP has slid along a degenerate
@@ -21,11 +30,10 @@ def icp_refine(src_xyz: np.ndarray, tgt_xyz: np.ndarray, T_init: np.ndarray,
     """
     import small_gicp
 
+    (src_pc, _), (tgt_pc, tgt_tree) = src_cloud, tgt_cloud
     result = small_gicp.align(
-        np.ascontiguousarray(tgt_xyz, dtype=np.float64),
-        np.ascontiguousarray(src_xyz, dtype=np.float64),
-        init_T_target_source=np.asarray(T_init, dtype=np.float64),
-        registration_type=_TYPES[config.icp], downsampling_resolution=voxel_size,
+        tgt_pc, src_pc, tgt_tree, init_T_target_source=np.asarray(T_init, dtype=np.float64),
+        registration_type=_TYPES[config.icp],
         max_correspondence_distance=config.max_correspondence_distance,
         num_threads=num_threads, max_iterations=config.max_iterations)
     T = np.asarray(result.T_target_source)

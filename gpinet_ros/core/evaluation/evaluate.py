@@ -162,11 +162,16 @@ def run_benchmark(pairs: Sequence[Pair], methods: Sequence, settings: EvalSettin
                     key = (method.name, config.profile, config.estimator.weights)
                     if key not in availability:
                         availability[key] = method.check(ctx)
-                    rows.append(_evaluate_method(method, fe, ctx, pair, config, availability[key],
-                                                 re_max, te_max, digest))
+                    row = _evaluate_method(method, fe, ctx, pair, config, availability[key],
+                                           re_max, te_max, digest)
+                    rows.append(dict(row, budget=_budget_label(budget)))
                 bar.update(1)
     bar.close()
     return build_report(rows, [m.name for m in methods], settings)
+
+
+def _budget_label(budget: int | None) -> str:
+    return 'profile' if budget is None else str(int(budget))
 
 
 def _evaluate_method(method, fe: FrontEnd, ctx, pair: Pair, config, unavailable: str | None,
@@ -225,22 +230,23 @@ def _median(values: list[float]) -> float:
 
 
 def build_report(rows: list[dict], method_names: list[str], settings: EvalSettings) -> dict:
-    budgets = sorted({r['num_keypoints'] for r in rows})
-    top = max(budgets) if budgets else None
+    # budgets in the order asked for; the summary is taken at the largest one
+    budgets = [_budget_label(b) for b in settings.budgets]
+    top = budgets[-1] if None in settings.budgets else str(max(settings.budgets))
 
     def table(subset: list[dict]) -> dict:
         return {m: summarize_rows([r for r in subset if r['method'] == m]) for m in method_names}
 
-    at_top = [r for r in rows if r['num_keypoints'] == top]
+    at_top = [r for r in rows if r['budget'] == top]
     profiles = sorted({r['profile'] for r in rows})
     return {
         'summary': table(at_top),
-        'summary_num_keypoints': top,
+        'summary_budget': top,
         'summary_by_profile': {p: table([r for r in at_top if r['profile'] == p])
                                for p in profiles},
-        'by_num_keypoints': {str(b): {p: table([r for r in rows if r['num_keypoints'] == b
-                                                and r['profile'] == p]) for p in profiles}
-                             for b in budgets},
+        'by_budget': {b: {p: table([r for r in rows if r['budget'] == b
+                                    and r['profile'] == p]) for p in profiles}
+                      for b in budgets},
         'settings': {'profile': settings.profile, 'overrides': settings.overrides,
                      'num_keypoints': budgets,
                      'augment_rotation_deg': settings.augment_rotation_deg,

@@ -8,6 +8,7 @@ failure is one ValueError line naming the file.
 from __future__ import annotations
 
 import pickle
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping
@@ -41,12 +42,17 @@ def read_weights(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ValueError(f'{path}: weights file not found')
     try:
-        payload = torch.load(path, map_location='cpu', weights_only=True)
+        with warnings.catch_warnings():     # torch warns about foreign pickle protocols
+            warnings.simplefilter('ignore')
+            payload = torch.load(path, map_location='cpu', weights_only=True)
     except pickle.UnpicklingError as exc:
-        if 'weights only' in str(exc).lower() or 'weights_only' in str(exc).lower():
+        # weights_only names a disallowed class or function 'Unsupported global'; any other
+        # unpickling failure means bytes that are not a torch weights file at all.
+        if 'unsupported global' in str(exc).lower():
             raise ValueError(f'{path}: refused, the file holds pickled objects other than '
                              'tensors and plain containers') from None
-        raise ValueError(f'{path}: corrupt weights file ({_first_line(exc)})') from None
+        raise ValueError(f'{path}: truncated or corrupt weights file (not a torch zip '
+                         'archive of tensors)') from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError, KeyError,
             IndexError, TypeError, AttributeError) as exc:
         raise ValueError(f'{path}: truncated or corrupt weights file ({_first_line(exc)})') from None

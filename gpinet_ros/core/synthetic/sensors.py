@@ -8,6 +8,7 @@ ones are what a real sensor would report.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from .mesh import Scene
 
 
 def _to_world(pose: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return pose[:3, 3], dirs @ pose[:3, :3].T
+    return pose[:3, 3], dirs @ np.ascontiguousarray(pose[:3, :3].T)
 
 
 def _visible(scene: Scene, pose: np.ndarray, world_pts: np.ndarray, in_fov: np.ndarray,
@@ -51,7 +52,10 @@ class DepthCamera:
         return 0.5 * self.width / np.tan(np.radians(self.hfov_deg) / 2)
 
     def directions(self) -> np.ndarray:
-        """(H*W, 3) rays in the camera frame with z = 1 (not unit)."""
+        """(H*W, 3) rays in the camera frame with z = 1 (not unit); cached per sensor."""
+        return _cached_rays(self)
+
+    def _rays(self) -> np.ndarray:
         u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
         f = self.focal
         return np.stack([(u.ravel() - self.width / 2) / f, (v.ravel() - self.height / 2) / f,
@@ -74,7 +78,7 @@ class DepthCamera:
     def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
                 tol: float = 0.03) -> np.ndarray:
         """(P,) bool: which world points this camera at `pose` would observe."""
-        p = (world_pts - pose[:3, 3]) @ pose[:3, :3]
+        p = (world_pts - pose[:3, 3]) @ np.ascontiguousarray(pose[:3, :3])
         z = p[:, 2]
         with np.errstate(divide='ignore', invalid='ignore'):
             u = p[:, 0] / z * self.focal + self.width / 2
@@ -105,6 +109,10 @@ class SpinningLidar:
         return np.radians(hdl64_elevations())
 
     def directions(self) -> np.ndarray:
+        """(64 * azimuth_steps, 3) unit rays in the sensor frame; cached per sensor."""
+        return _cached_rays(self)
+
+    def _rays(self) -> np.ndarray:
         el = self.elevations
         az = np.linspace(-np.pi, np.pi, self.azimuth_steps, endpoint=False)
         e, a = np.meshgrid(el, az, indexing='ij')
@@ -123,13 +131,20 @@ class SpinningLidar:
 
     def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
                 tol: float = 0.1) -> np.ndarray:
-        p = (world_pts - pose[:3, 3]) @ pose[:3, :3]
+        p = (world_pts - pose[:3, 3]) @ np.ascontiguousarray(pose[:3, :3])
         r = np.linalg.norm(p, axis=1)
         el = np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1, 1))
         margin = np.radians(0.2)
         fov = (r >= self.min_range) & (r <= self.max_range)
         fov &= (el >= self.elevations.min() - margin) & (el <= self.elevations.max() + margin)
         return _visible(scene, pose, world_pts, fov, tol)
+
+
+@lru_cache(maxsize=8)
+def _cached_rays(sensor) -> np.ndarray:
+    rays = sensor._rays()
+    rays.setflags(write=False)
+    return rays
 
 
 def _cast_with_normals(scene: Scene, pose: np.ndarray, unit_dirs: np.ndarray,
