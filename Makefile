@@ -10,7 +10,7 @@ SOURCES := $(shell find gpinet_ros config launch weights -type f 2>/dev/null) se
 ROS_ENV := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 200 + 10 ))}; \
 	source $(VENV)/bin/activate; export AMENT_PREFIX_PATH=$$VIRTUAL_ENV; \
-	source install/setup.bash
+	source install/setup.bash; export PATH=$$PWD/install/gpinet_ros/lib/gpinet_ros:$$PATH
 PYTEST_ARGS ?=
 
 .PHONY: demo test build deps bench eval clean
@@ -44,7 +44,7 @@ $(STAMP_DEPS): requirements.txt requirements-build.txt
 
 $(STAMP_BUILD): $(STAMP_DEPS) $(SOURCES)
 	@source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && \
-		colcon build --packages-select gpinet_ros --event-handlers console_cohesion- >/dev/null \
+		colcon build --packages-select gpinet_ros > log-colcon.txt 2>&1 \
 		|| (echo 'colcon build failed; rerun: colcon build --packages-select gpinet_ros' && exit 1)
 	@touch $@
 

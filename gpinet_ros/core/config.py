@@ -92,6 +92,7 @@ class AcceptanceConfig:
     min_inliers: int = 12
     min_inlier_ratio: float = 0.02
     min_agreement: float = 0.0      # share of hypotheses agreeing with the chosen one
+    min_constraint: float = 0.05    # geometry must pin down all 6 DoF (core/degeneracy.py)
 
 
 @dataclass(frozen=True)
@@ -150,6 +151,8 @@ class GPINetConfig:
             (0 <= self.acceptance.min_inlier_ratio <= 1, 'acceptance.min_inlier_ratio',
              'in [0, 1]'),
             (0 <= self.acceptance.min_agreement <= 1, 'acceptance.min_agreement', 'in [0, 1]'),
+            (0 <= self.acceptance.min_constraint <= 1, 'acceptance.min_constraint',
+             'in [0, 1]'),
             (0 <= self.odometry.prior_min_fitness <= 1, 'odometry.prior_min_fitness',
              'in [0, 1]'),
         ]

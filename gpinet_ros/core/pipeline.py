@@ -16,6 +16,7 @@ from torch import Tensor
 
 from .config import GPINetConfig, NSMConfig
 from .correspondences import correspondence_xyz, match_features
+from .degeneracy import constraint_score
 from .features import CloudFeatures, compute_features
 from .geometry import pose_errors, transform_points
 from .nsm import refine_pose, select_seeds, spatial_compatibility, spectral_scores, two_stage_nsm
@@ -48,6 +49,7 @@ class RegistrationResult:
     correspondences: np.ndarray     # (K, 6) float32 [src xyz | tgt xyz], keypoints of each cloud
     inlier_mask: np.ndarray         # (K,) bool under the final transform
     agreement: float                # share of strong hypotheses that agree with the chosen one
+    constraint: float               # 0..1, how well both clouds' geometry fixes all 6 DoF
     method: str
     timings_ms: dict = field(default_factory=dict)
 
@@ -65,7 +67,7 @@ class RegistrationResult:
 
     def confidence(self) -> dict:
         return {'num_inliers': self.num_inliers, 'inlier_ratio': round(self.inlier_ratio, 4),
-                'agreement': round(self.agreement, 4)}
+                'agreement': round(self.agreement, 4), 'constraint': round(self.constraint, 4)}
 
     def errors(self, T_gt: np.ndarray) -> tuple[float, float]:
         """(RE degrees, TE metres) against a reference transform."""
@@ -160,11 +162,12 @@ class Registrator:
         timings['estimate'] = 1e3 * (t2 - t1)
         T, icp_note = self._icp(src, tgt, est.transform)
         timings['icp'] = 1e3 * (time.perf_counter() - t2)
-        result = self._result(corr, T, est.agreement, timings, icp_note)
+        constraint = min(_constraint(src), _constraint(tgt))
+        result = self._result(corr, T, est.agreement, constraint, timings, icp_note)
         if not result.success and prior is not None:
             T_prior, note = self._icp(src, tgt, prior)
             if note == 'icp':
-                fallback = self._result(corr, T_prior, 1.0, timings, 'prior+icp')
+                fallback = self._result(corr, T_prior, 1.0, constraint, timings, 'prior+icp')
                 if fallback.success:
                     return fallback
         return result
@@ -181,8 +184,8 @@ class Registrator:
         T_icp, ok = icp_refine(src.cache['icp'], tgt.cache['icp'], T, ref)
         return (T_icp, 'icp') if ok else (T, 'icp rejected')
 
-    def _result(self, corr: np.ndarray, T: np.ndarray, agreement: float, timings: dict,
-                note: str) -> RegistrationResult:
+    def _result(self, corr: np.ndarray, T: np.ndarray, agreement: float, constraint: float,
+                timings: dict, note: str) -> RegistrationResult:
         residual = np.linalg.norm(transform_points(T, corr[:, :3]) - corr[:, 3:], axis=1)
         mask = residual < self.config.nsm.inlier_threshold
         acc = self.config.acceptance
@@ -196,16 +199,26 @@ class Registrator:
         if agreement < acc.min_agreement:
             reasons.append(f'hypothesis agreement {agreement:.2f} < acceptance.min_agreement '
                            f'{acc.min_agreement}')
+        if constraint < acc.min_constraint:
+            reasons.append(f'degenerate geometry (constraint {constraint:.3f} < '
+                           f'acceptance.min_constraint {acc.min_constraint}: plane, line or '
+                           'corridor)')
         success = not reasons
         message = f'{self.method}+{note}: ' + ('ok' if success else '; '.join(reasons))
         timings = dict(timings, total=sum(timings.values()))
-        return RegistrationResult(T, success, message, corr, mask, agreement, self.method,
-                                  timings)
+        return RegistrationResult(T, success, message, corr, mask, agreement, constraint,
+                                  self.method, timings)
 
     def _failure(self, corr: np.ndarray, timings: dict, why: str) -> RegistrationResult:
         return RegistrationResult(np.eye(4), False, f'{self.method}: {why}', corr,
-                                  np.zeros(len(corr), bool), 0.0, self.method,
+                                  np.zeros(len(corr), bool), 0.0, 0.0, self.method,
                                   dict(timings, total=sum(timings.values())))
+
+
+def _constraint(f: CloudFeatures) -> float:
+    if 'constraint' not in f.cache:
+        f.cache['constraint'] = constraint_score(f.points, f.normals)
+    return f.cache['constraint']
 
 
 @dataclass

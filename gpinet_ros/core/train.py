@@ -28,7 +28,6 @@ import yaml
 
 from .losses import gpinet_loss
 from .model import GPINet, ModelConfig, model_config_for_profile, save_weights
-from .train_report import write_model_card
 
 CHECKPOINT_FORMAT = 'gpinet_ros.checkpoint'
 log = logging.getLogger('gpinet_ros.train')
@@ -48,7 +47,7 @@ class TrainConfig:
     epochs: int = 50
     max_steps_per_epoch: int = 0        # 0 = a full pass over the training set
     max_steps: int = 0                  # stop after this many optimizer steps in all; 0 = off
-    max_minutes: float = 0.0            # wall-clock budget, resumed runs included; 0 = off
+    max_minutes: float = 0.0            # wall-clock budget of one invocation; 0 = off
     lr: float = 1e-4
     weight_decay: float = 1e-6
     lr_decay: float = 0.99              # lr = lr * lr_decay ** epoch
@@ -274,8 +273,8 @@ class Trainer:
     def _run(self) -> dict[str, Any]:
         from tqdm import tqdm
         cfg, s = self.cfg, self.state
-        t_start = time.monotonic() - s.elapsed_s
-        last_ck = time.monotonic()
+        t_start = time.monotonic() - s.elapsed_s      # elapsed_s spans resumed sessions
+        t_session = last_ck = time.monotonic()       # max_minutes is per invocation
         log.info('training %s: %d train / %d val samples, model %s', cfg.profile,
                  len(self.train_set), len(self.val_set or []), self.model_cfg)
         stop = False
@@ -297,7 +296,7 @@ class Trainer:
                 if s.global_step % 10 == 0:
                     log.info('epoch %d step %d loss %.4f', s.epoch, s.step_in_epoch, loss)
                 if (cfg.max_steps and s.global_step >= cfg.max_steps) or (
-                        cfg.max_minutes and s.elapsed_s >= 60 * cfg.max_minutes):
+                        cfg.max_minutes and time.monotonic() - t_session >= 60 * cfg.max_minutes):
                     stop = True
                     break
                 if time.monotonic() - last_ck >= 60 * cfg.checkpoint_minutes:
@@ -320,25 +319,33 @@ class Trainer:
 
     def _step(self, indices: list[int]) -> float:
         batch = collate([self.train_set[i] for i in indices])
+        self.opt.zero_grad(set_to_none=True)
+        if not bool(torch.isfinite(batch['corr']).all()):
+            return self._skip('non-finite input')
         self.model.train()
-        out = self.model(batch['corr'])
+        try:
+            out = self.model(batch['corr'])
+        except torch.linalg.LinAlgError as exc:     # degenerate pass-1 fit: drop the batch
+            return self._skip(f'linear algebra failure ({_one_line(exc)})')
         terms = gpinet_loss(out, batch['labels'], self.model.nsm_sigma,
                             self.cfg.spectral_weight, self.cfg.pass1_weight)
-        self.opt.zero_grad(set_to_none=True)
         terms.total.backward()
         grads = [p.grad for p in self.model.parameters() if p.grad is not None]
         finite = bool(torch.isfinite(terms.total)) and all(
             bool(torch.isfinite(g).all()) for g in grads)
         if not finite:                               # as released: skip, do not poison Adam
-            self.state.skipped_steps += 1
-            log.warning('non-finite loss or gradient at step %d: skipped', self.state.global_step)
-            self.opt.zero_grad(set_to_none=True)
-            return float('nan')
+            return self._skip('non-finite loss or gradient')
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
         self.opt.step()
         self.state.samples_seen += len(indices)
         return terms.total.item()
+
+    def _skip(self, why: str) -> float:
+        self.state.skipped_steps += 1
+        log.warning('%s at step %d: skipped', why, self.state.global_step)
+        self.opt.zero_grad(set_to_none=True)
+        return float('nan')
 
     def _end_epoch(self) -> None:
         s = self.state
@@ -371,6 +378,9 @@ class Trainer:
         s.elapsed_s = seconds
         if self.best_state is not None:
             self.model.load_state_dict(self.best_state)
+        elif self.val_set:                           # stopped before any epoch ended
+            s.best_metrics = {'epoch': s.epoch, 'step': s.global_step,
+                              **validate(self.model, self.val_set, self.cfg)}
         final = save_weights(self.out / f'gpinet_{self.cfg.profile}.pt', self.model, self._meta())
         write_model_card(self.out / 'MODEL_CARD.md', self.model_cfg, self.cfg, s, final)
         log.info('done: %d steps in %.1f min, best epoch %d %s, weights %s', s.global_step,
@@ -412,6 +422,46 @@ def validate(model: GPINet, dataset: Any, cfg: TrainConfig) -> dict[str, float]:
     summary = summarize(rows, times)
     summary['val_loss'] = float(np.mean(losses)) if losses else float('nan')
     return {k: round(v, 4) for k, v in summary.items()}
+
+
+# --- model card ------------------------------------------------------------------------------
+
+def write_model_card(path: Path, model_cfg: ModelConfig, cfg: TrainConfig, s: _State,
+                     weights: Path) -> None:
+    """Markdown summary of a run: switches, data amount, time taken, validation figures."""
+    m = model_cfg
+    params = sum(p.numel() for p in GPINet(model_cfg).parameters())
+    lines = [f'# GPI-Net model card: {weights.name}', '',
+             f'- profile: {cfg.profile}; parameters: {params:,}',
+             f'- architecture: C={m.channels}, {m.num_layers} embedding layers, '
+             f'{m.num_passes} pass(es) (shared weights), groups {m.groups}',
+             f'- switches: OI {"on" if m.oi_enabled else "off"}, GFA '
+             f'{"on" if m.use_gfa else "off"} (cross-attention '
+             f'{"on" if m.cross_enabled else "off"}), DMG {"on" if m.use_dmg else "off"}, '
+             f'released-code variant {m.released_code_variant}',
+             f'- metric scales: sigma_d {m.sigma_d} m, inlier threshold {m.inlier_threshold} m',
+             f'- data: {cfg.data_dir or f"data/cache/{cfg.profile}"}, {cfg.num_correspondences} '
+             f'correspondences per sample, {s.samples_seen} samples seen '
+             f'({s.global_step} steps of batch {cfg.batch_size}, {s.epoch} epochs), '
+             f'{s.skipped_steps} non-finite steps skipped',
+             f'- optimiser: Adam lr {cfg.lr} x{cfg.lr_decay}/epoch, weight decay '
+             f'{cfg.weight_decay}, spectral weight {cfg.spectral_weight}, pass-1 BCE weight '
+             f'{cfg.pass1_weight}, seed {cfg.seed}',
+             f'- time taken: {s.elapsed_s / 60:.1f} min (CPU, {torch.get_num_threads()} threads)',
+             '- selected epoch: ' + (f'{s.best_epoch} (highest validation RR, then F1)'
+                                     if s.best_epoch > 0 else 'none (stopped before an epoch '
+                                     'ended: last weights)'), '',
+             '## Validation (held-out samples; RE/TE over successful pairs)', '']
+    if s.best_metrics:
+        keys = list(s.best_metrics)
+        lines += ['| ' + ' | '.join(keys) + ' |', '|' + '---|' * len(keys),
+                  '| ' + ' | '.join(str(s.best_metrics[k]) for k in keys) + ' |', '']
+    if s.history:
+        lines += ['## History', '']
+        keys = list(s.history[-1])
+        lines += ['| ' + ' | '.join(keys) + ' |', '|' + '---|' * len(keys)]
+        lines += ['| ' + ' | '.join(str(h.get(k, '')) for k in keys) + ' |' for h in s.history]
+    path.write_text('\n'.join(lines) + '\n')
 
 
 # --- helpers / CLI ---------------------------------------------------------------------------

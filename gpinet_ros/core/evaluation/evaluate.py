@@ -148,6 +148,7 @@ def run_benchmark(pairs: Sequence[Pair], methods: Sequence, settings: EvalSettin
     with warnings.catch_warnings():
         # torch warns once when wrapping the read-only shared array; it is only read
         warnings.filterwarnings('ignore', message='The given NumPy array is not writable')
+        _warm_up(methods, _pair_config(pairs[0], settings, None, configs), availability)
         for budget in settings.budgets:
             for pair in pairs:
                 config = _pair_config(pair, settings, budget, configs)
@@ -168,6 +169,29 @@ def run_benchmark(pairs: Sequence[Pair], methods: Sequence, settings: EvalSettin
                 bar.update(1)
     bar.close()
     return build_report(rows, [m.name for m in methods], settings)
+
+
+def _warm_up(methods: Sequence, config, availability: dict) -> None:
+    """One untimed call of the front end and of each method on a tiny synthetic problem, so
+    one-off costs (thread pools, lazy imports, weights) do not land on the first pair."""
+    from ..features import compute_features
+    from .peers import Context
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-1, 1, (2000, 3)) * 20 * config.preprocess.voxel_size
+    compute_features(pts, config)
+    src = rng.uniform(-1, 1, (60, 3)) * 20 * config.nsm.inlier_threshold
+    corr = np.concatenate([src, src + 0.5 * config.nsm.inlier_threshold], 1).astype(np.float32)
+    ctx = Context(config.nsm.inlier_threshold, config.nsm.sigma_d, config, 0)
+    for method in methods:
+        key = (method.name, config.profile, config.estimator.weights)
+        if key not in availability:
+            availability[key] = method.check(ctx)
+        if availability[key] is None:
+            try:
+                method.run(corr, ctx)
+            except Exception:  # noqa: BLE001 - failures surface again in the timed run
+                pass
 
 
 def _budget_label(budget: int | None) -> str:

@@ -69,13 +69,16 @@ def plot_rr(report: dict, path: str | Path) -> None:
     fig, axes = plt.subplots(1, len(profiles), figsize=(5.5 * len(profiles), 4), squeeze=False)
     for ax, profile in zip(axes[0], profiles):
         npairs = len({r['pair'] for r in report['pairs'] if r['profile'] == profile})
-        for name in report['summary']:
+        for k, name in enumerate(report['summary']):
             cells = [report['by_budget'][str(b)][profile][name] for b in budgets]
             if all(c.get('unavailable') for c in cells):
                 continue
-            rr = [None if c['RR'] is None else 100 * c['RR'] for c in cells]
-            ax.plot(budgets, rr, marker='o', label=name)
+            rr = [float('nan') if c['RR'] is None else 100 * c['RR'] for c in cells]
+            # distinct markers and dashes: equal RR lines overlap on few pairs
+            ax.plot(budgets, rr, marker='os^vD<>p*h'[k % 10], linestyle=['-', '--', ':'][k % 3],
+                    label=name, alpha=0.85)
         ax.set_xscale('log')
+        ax.minorticks_off()
         ax.set_xticks(budgets)
         ax.set_xticklabels([str(b) for b in budgets])
         ax.set_xlabel('keypoints per cloud (= correspondences)')

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,16 +103,23 @@ def default_sensor(profile: str):
 
 
 def generate_pair(profile: str, seed, overlap_range=(0.3, 0.9), sensor=None,
-                  frames_per_fragment: int = 3, keep_scene: bool = False) -> ScanPair:
+                  frames_per_fragment: int = 3, max_depth=(3.0, 4.5),
+                  keep_scene: bool = False) -> ScanPair:
     """A random scene and two scans of it whose overlap lies in overlap_range.
 
     seed: int or numpy Generator (everything is drawn from it, so equal seeds give equal pairs).
     frames_per_fragment: indoor only; depth frames fused per fragment (3DMatch fuses ~50).
+    max_depth: indoor only; (lo, hi) range a depth cut-off is drawn from per scene (like the
+    TSDF truncation of 3DMatch fragments, whose depth stays within ~3.5 m), or 0 for none.
     """
-    sensor = sensor or default_sensor(profile)
+    base_sensor = sensor or default_sensor(profile)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     lo, hi = overlap_range
     for _ in range(20):                                 # scenes
+        sensor = base_sensor
+        if profile == 'indoor' and max_depth:
+            cut = min(rng.uniform(*max_depth), sensor.max_range)
+            sensor = dataclasses.replace(sensor, max_range=cut)
         if profile == 'indoor':
             scene, room = indoor.indoor_scene(rng)
         else:

@@ -52,14 +52,8 @@ class DepthCamera:
         return 0.5 * self.width / np.tan(np.radians(self.hfov_deg) / 2)
 
     def directions(self) -> np.ndarray:
-        """(H*W, 3) rays in the camera frame with z = 1 (not unit); cached per sensor."""
-        return _cached_rays(self)
-
-    def _rays(self) -> np.ndarray:
-        u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
-        f = self.focal
-        return np.stack([(u.ravel() - self.width / 2) / f, (v.ravel() - self.height / 2) / f,
-                         np.ones(u.size)], 1)
+        """(H*W, 3) rays in the camera frame with z = 1 (not unit); cached."""
+        return _pinhole_rays(self.width, self.height, self.focal)
 
     def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
         d = self.directions()
@@ -109,15 +103,8 @@ class SpinningLidar:
         return np.radians(hdl64_elevations())
 
     def directions(self) -> np.ndarray:
-        """(64 * azimuth_steps, 3) unit rays in the sensor frame; cached per sensor."""
-        return _cached_rays(self)
-
-    def _rays(self) -> np.ndarray:
-        el = self.elevations
-        az = np.linspace(-np.pi, np.pi, self.azimuth_steps, endpoint=False)
-        e, a = np.meshgrid(el, az, indexing='ij')
-        return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)],
-                        -1).reshape(-1, 3)
+        """(64 * azimuth_steps, 3) unit rays in the sensor frame; cached."""
+        return _spinning_rays(self.azimuth_steps)
 
     def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
         unit = self.directions()
@@ -140,9 +127,21 @@ class SpinningLidar:
         return _visible(scene, pose, world_pts, fov, tol)
 
 
-@lru_cache(maxsize=8)
-def _cached_rays(sensor) -> np.ndarray:
-    rays = sensor._rays()
+@lru_cache(maxsize=4)
+def _pinhole_rays(width: int, height: int, focal: float) -> np.ndarray:
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    rays = np.stack([(u.ravel() - width / 2) / focal, (v.ravel() - height / 2) / focal,
+                     np.ones(u.size)], 1)
+    rays.setflags(write=False)
+    return rays
+
+
+@lru_cache(maxsize=4)
+def _spinning_rays(azimuth_steps: int) -> np.ndarray:
+    el = np.radians(hdl64_elevations())
+    az = np.linspace(-np.pi, np.pi, azimuth_steps, endpoint=False)
+    e, a = np.meshgrid(el, az, indexing='ij')
+    rays = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1).reshape(-1, 3)
     rays.setflags(write=False)
     return rays
 

@@ -1,0 +1,76 @@
+"""ROS fixtures: a per-run DDS domain, a probe node that polls with deadlines, node processes."""
+
+import os
+from pathlib import Path
+import time
+
+import pytest
+
+# Before rclpy is imported anywhere: one DDS domain per test run, loopback only.
+os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 200)
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('AMENT_PREFIX_PATH', os.environ.get('VIRTUAL_ENV', ''))
+
+REPO = Path(__file__).resolve().parents[2]
+START_TIMEOUT = 90.0     # torch + Open3D import on a busy 2-core machine
+RESULT_TIMEOUT = 60.0
+
+
+class Probe:
+    """A node in the test process: collects messages per topic and waits with deadlines."""
+
+    def __init__(self, name: str) -> None:
+        import rclpy
+
+        self.rclpy = rclpy
+        self.node = rclpy.create_node(name)
+        self.inbox: dict[str, list] = {}
+
+    def collect(self, msg_type, topic: str, qos=10) -> list:
+        box = self.inbox.setdefault(topic, [])
+        self.node.create_subscription(msg_type, topic, box.append, qos)
+        return box
+
+    def spin_until(self, predicate, timeout: float, what: str = 'condition'):
+        """Spin until predicate() is truthy; return its value or fail after ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                pytest.fail(f'timed out after {timeout:.0f} s waiting for {what}')
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def call(self, client, request, timeout: float = 20.0):
+        self.spin_until(lambda: client.service_is_ready(), timeout, f'service {client.srv_name}')
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f'response of {client.srv_name}')
+        return future.result()
+
+
+@pytest.fixture(scope='session')
+def ros_context():
+    rclpy = pytest.importorskip('rclpy')
+    rclpy.init()
+    yield rclpy
+    rclpy.try_shutdown()
+
+
+def reliable_qos(depth: int = 10):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def diagnostics_values(msg) -> dict:
+    """{key: value} of our node's status in a DiagnosticArray (empty when absent)."""
+    for s in msg.status:
+        if s.name.startswith('gpinet_register'):
+            return dict({kv.key: kv.value for kv in s.values}, level=s.level, message=s.message)
+    return {}

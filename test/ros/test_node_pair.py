@@ -1,0 +1,201 @@
+"""register_node in pair mode, in its own process: pose, markers, overload, parameters, bad input.
+
+The node is started once per module (torch + Open3D import takes seconds) with SIGINT to its
+process group at the end, which must give exit code 0.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from conftest import (diagnostics_values, Probe, REPO, reliable_qos,  # noqa: E402
+                      RESULT_TIMEOUT, START_TIMEOUT)
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+INDOOR = (15.0, 0.30)    # degrees, metres: the 3DMatch success thresholds of the indoor profile
+MAX_LINES = 40
+
+
+@pytest.fixture(scope='module')
+def pair_node(ros_context, tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TransformStamped
+    from sensor_msgs.msg import PointCloud2
+    from visualization_msgs.msg import MarkerArray
+
+    from gpinet_ros.ros.process import node_command, start_node, stop_node
+
+    log = tmp_path_factory.mktemp('pair') / 'node.log'
+    cmd = node_command(REPO / 'config' / 'indoor.yaml',
+                       {'qos.reliable': True, 'publish_aligned': True,
+                        'markers.max_lines': MAX_LINES})
+    proc = start_node(cmd, log_path=log)
+    probe = Probe('pair_probe')
+    qos = reliable_qos()
+    probe.src = probe.node.create_publisher(PointCloud2, 'source_points', qos)
+    probe.tgt = probe.node.create_publisher(PointCloud2, 'target_points', qos)
+    probe.transforms = probe.collect(TransformStamped, 'transform')
+    probe.markers = probe.collect(MarkerArray, 'correspondences')
+    probe.aligned = probe.collect(PointCloud2, 'aligned_points')
+    probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
+    probe.proc, probe.log = proc, log
+    try:
+        probe.spin_until(lambda: proc.poll() is not None or (
+            probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
+            and probe.node.count_publishers('transform')), START_TIMEOUT, 'node discovery')
+        assert proc.poll() is None, log.read_text()[-2000:]
+        yield probe
+    finally:
+        probe.node.destroy_node()
+        code = stop_node(proc)
+    assert code == 0, f'exit code {code}\n{log.read_text()[-3000:]}'
+
+
+@pytest.fixture(scope='module')
+def clouds(threedmatch_pair):
+    from gpinet_ros.ros.conversions import xyz_to_cloud
+
+    src, tgt, T = threedmatch_pair
+    return xyz_to_cloud(src, 'cam_src'), xyz_to_cloud(tgt, 'cam_tgt'), T
+
+
+_stamp_counter = [1000]
+
+
+def _send_pair(probe, src, tgt, dt_ns=0):
+    from gpinet_ros.ros.conversions import ns_to_stamp
+
+    _stamp_counter[0] += 1
+    stamp = _stamp_counter[0] * 1_000_000_000
+    src.header.stamp, tgt.header.stamp = ns_to_stamp(stamp), ns_to_stamp(stamp + dt_ns)
+    probe.tgt.publish(tgt)
+    probe.src.publish(src)
+    return stamp
+
+
+def _transform_at(probe, stamp):
+    from gpinet_ros.ros.conversions import stamp_to_ns
+
+    return next((m for m in probe.transforms if stamp_to_ns(m.header.stamp) == stamp), None)
+
+
+def _diag_after(probe, start, pred):
+    for msg in probe.diags[start:]:
+        values = diagnostics_values(msg)
+        if values and pred(values):
+            return values
+    return None
+
+
+def test_pair_returns_reference_pose_with_markers(pair_node, clouds):
+    from gpinet_ros.core.geometry import pose_errors
+    from gpinet_ros.ros.conversions import cloud_to_xyz, transform_to_matrix
+    from visualization_msgs.msg import Marker
+
+    src, tgt, T_gt = clouds
+    stamp = _send_pair(pair_node, src, tgt, dt_ns=10_000_000)     # within sync.slop
+    msg = pair_node.spin_until(lambda: _transform_at(pair_node, stamp), RESULT_TIMEOUT,
+                               'transform')
+    assert (msg.header.frame_id, msg.child_frame_id) == ('cam_tgt', 'cam_src')
+    re, te = pose_errors(transform_to_matrix(msg), T_gt)
+    assert re < INDOOR[0] and te < INDOOR[1], (re, te)
+    # markers: DELETEALL, then capped LINE_LISTs in the target frame, stamped like the source
+    markers = pair_node.spin_until(lambda: pair_node.markers, 10.0, 'markers')[-1].markers
+    assert markers[0].action == Marker.DELETEALL
+    by_ns = {m.ns: m for m in markers[1:]}
+    assert 'inliers' in by_ns and set(by_ns) <= {'inliers', 'outliers'}
+    for m in by_ns.values():
+        assert m.type == Marker.LINE_LIST and m.header.frame_id == 'cam_tgt'
+        assert m.header.stamp == src.header.stamp
+        assert len(m.points) % 2 == 0 and 0 < len(m.points) <= 2 * MAX_LINES
+        assert m.scale.x > 0 and m.color.a > 0 and m.pose.orientation.w == 1.0
+    assert by_ns['inliers'].color.g > 0.5 and by_ns['inliers'].color.r < 0.5
+    if 'outliers' in by_ns:
+        assert by_ns['outliers'].color.r > 0.5
+    # inlier lines are short once the estimate is applied
+    ends = np.array([[p.x, p.y, p.z] for p in by_ns['inliers'].points]).reshape(-1, 2, 3)
+    assert np.median(np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1)) < 0.1
+    aligned = pair_node.spin_until(lambda: pair_node.aligned, 10.0, 'aligned_points')[-1]
+    assert aligned.header.frame_id == 'cam_tgt'
+    assert cloud_to_xyz(aligned).shape[0] == cloud_to_xyz(src).shape[0]
+    values = diagnostics_values(pair_node.diags[-1])
+    assert float(values['inlier_ratio']) > 0 and 'time_estimate_ms' in values
+
+
+def test_callbacks_keep_running_while_registering(pair_node, clouds):
+    """A burst of pairs while the worker is busy: newest pair wins, the rest are dropped."""
+    src, tgt, _ = clouds
+    start = len(pair_node.diags)
+    stamps = []
+    for _ in range(6):
+        stamps.append(_send_pair(pair_node, src, tgt))
+        pair_node.spin_for(0.05)
+    last = pair_node.spin_until(lambda: _transform_at(pair_node, stamps[-1]), RESULT_TIMEOUT,
+                                'the newest pair')
+    assert last is not None
+    values = pair_node.spin_until(lambda: _diag_after(
+        pair_node, start, lambda v: int(v['dropped']) >= 1), 10.0, 'dropped count')
+    # not every pair was registered, but every cloud was received
+    assert int(values['received']) >= 12 + 4
+    done = [s for s in stamps if _transform_at(pair_node, s)]
+    assert len(done) < len(stamps)
+
+
+def test_parameter_update_takes_effect_and_bad_values_are_rejected(pair_node, clouds):
+    from rcl_interfaces.msg import Parameter as ParamMsg
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = pair_node.node.create_client(SetParameters, '/gpinet_register/set_parameters')
+
+    def set_params(**values):
+        req = SetParameters.Request(parameters=[
+            Parameter(k.replace('__', '.'), value=v).to_parameter_msg() for k, v in values.items()])
+        return pair_node.call(client, req).results
+
+    assert isinstance(ParamMsg(), ParamMsg)
+    # rejected, each with a reason: out of range, cross-field rule, read-only, wrong type
+    for bad in ({'nsm__inlier_threshold': -1.0}, {'nsm__k2': 999}, {'mode': 'odometry'},
+                {'nsm__inlier_threshold': 1}):
+        (res,) = set_params(**bad)
+        assert not res.successful and res.reason, bad
+    # accepted and in effect: an impossible inlier count makes the next pair fail (no output)
+    (res,) = set_params(acceptance__min_inliers=100000)
+    assert res.successful, res.reason
+    src, tgt, _ = clouds
+    start = len(pair_node.diags)
+    stamp = _send_pair(pair_node, src, tgt)
+    values = pair_node.spin_until(lambda: _diag_after(
+        pair_node, start, lambda v: 'min_inliers' in v['message']), RESULT_TIMEOUT,
+        'failure on /diagnostics')
+    assert values['level'] != b'\x00' and 'nothing published' in values['message']
+    pair_node.spin_for(0.5)
+    assert _transform_at(pair_node, stamp) is None
+    (res,) = set_params(acceptance__min_inliers=12)
+    assert res.successful
+    stamp = _send_pair(pair_node, src, tgt)
+    pair_node.spin_until(lambda: _transform_at(pair_node, stamp), RESULT_TIMEOUT,
+                         'transform after restoring the threshold')
+
+
+@pytest.mark.parametrize('case', ['empty', 'missing_z', 'all_nan'])
+def test_bad_input_is_reported_and_node_keeps_serving(pair_node, clouds, case):
+    from gpinet_ros.ros.conversions import xyz_to_cloud
+
+    src, tgt, _ = clouds
+    if case == 'empty':
+        bad = xyz_to_cloud(np.zeros((0, 3)), 'cam_src')
+    elif case == 'all_nan':
+        bad = xyz_to_cloud(np.full((500, 3), np.nan), 'cam_src')
+    else:
+        bad = xyz_to_cloud(np.random.default_rng(0).normal(size=(500, 3)), 'cam_src')
+        bad.fields = bad.fields[:2]
+    start = len(pair_node.diags)
+    stamp = _send_pair(pair_node, bad, tgt)
+    values = pair_node.spin_until(lambda: _diag_after(
+        pair_node, start, lambda v: 'skipped' in v['message']), RESULT_TIMEOUT, 'a warning')
+    assert 'source cloud' in values['message']
+    assert _transform_at(pair_node, stamp) is None
+    assert pair_node.proc.poll() is None

@@ -1,0 +1,127 @@
+"""Training loop smoke tests on a tiny in-test dataset: outputs written, resume bit for bit."""
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from gpinet_ros.core.model import ModelConfig, load_weights
+from gpinet_ros.core.train import TrainConfig, Trainer, build_parser, load_train_config
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ModelConfig(channels=16, num_layers=2, max_seeds=8, k1=10, k2=6)
+
+
+class TinyDataset:
+    """Rigid inliers + structured outliers; augmentation deterministic per (seed, epoch, i)."""
+
+    def __init__(self, size: int = 8, n: int = 64, seed: int = 0, augment: bool = True):
+        self.size, self.n, self.seed, self.augment, self.epoch = size, n, seed, augment, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, i: int) -> dict:
+        g = torch.Generator().manual_seed(self.seed * 1000 + i)
+        src = torch.rand(self.n, 3, generator=g) * 2.0
+        a = float(torch.rand((), generator=g)) * math.pi
+        R = torch.tensor([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0],
+                          [0.0, 0.0, 1.0]])
+        t = torch.randn(3, generator=g)
+        tgt = src @ R.T + t
+        k = self.n // 2
+        tgt[k:] = torch.rand(self.n - k, 3, generator=g) * 2.0 + t
+        if self.augment:                                      # depends on the epoch too
+            ga = torch.Generator().manual_seed(self.seed * 1000 + i + 7919 * (self.epoch + 1))
+            tgt[:k] += 0.005 * torch.randn(k, 3, generator=ga)
+        T = torch.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        labels = ((src @ R.T + t - tgt).norm(dim=1) < 0.1).float()
+        return {'corr': torch.cat([src, tgt], 1), 'labels': labels, 'T': T}
+
+
+def _cfg(**kw) -> TrainConfig:
+    base = dict(profile='indoor', batch_size=2, epochs=2, lr=1e-3, max_val_samples=2,
+                num_correspondences=64, num_threads=1, checkpoint_minutes=10.0)
+    return TrainConfig(**{**base, **kw})
+
+
+def _datasets():
+    return TinyDataset(8), TinyDataset(2, seed=5, augment=False)
+
+
+def test_two_steps_write_checkpoint_config_and_weights(tmp_path):
+    result = Trainer(TINY, _cfg(max_steps=2), tmp_path, _datasets(), progress=False).run()
+    assert result['steps'] == 2
+    for name in ('checkpoint.pt', 'config.yaml', 'train.log', 'gpinet_indoor.pt',
+                 'MODEL_CARD.md'):
+        assert (tmp_path / name).is_file(), name
+    saved = yaml.safe_load((tmp_path / 'config.yaml').read_text())
+    assert saved['model'] == TINY.to_dict() and saved['train']['max_steps'] == 2
+    ck = torch.load(tmp_path / 'checkpoint.pt', weights_only=True)
+    assert ck['state']['global_step'] == 2 and ck['state']['step_in_epoch'] == 2
+    assert load_weights(tmp_path / 'gpinet_indoor.pt').config == TINY
+    assert 'RR' in (tmp_path / 'MODEL_CARD.md').read_text()
+
+
+def test_resume_continues_bit_for_bit(tmp_path):
+    straight, split = tmp_path / 'a', tmp_path / 'b'
+    Trainer(TINY, _cfg(max_steps=6), straight, _datasets(), progress=False).run()
+    Trainer(TINY, _cfg(max_steps=3), split, _datasets(), progress=False).run()
+    out = Trainer(TINY, _cfg(max_steps=6), split, _datasets(), progress=False).run(resume=True)
+    assert out['steps'] == 6 and out['epochs'] == 1              # crossed one epoch end
+    a = torch.load(straight / 'checkpoint.pt', weights_only=True)
+    b = torch.load(split / 'checkpoint.pt', weights_only=True)
+    for k in a['model']:
+        assert torch.equal(a['model'][k], b['model'][k]), k
+    assert a['state']['history'][0]['val_loss'] == b['state']['history'][0]['val_loss']
+    assert torch.equal(a['optimizer']['state'][0]['exp_avg'], b['optimizer']['state'][0]['exp_avg'])
+    assert 'resumed from' in (split / 'train.log').read_text()
+
+
+def test_resume_refuses_other_model(tmp_path):
+    Trainer(TINY, _cfg(max_steps=1), tmp_path, _datasets(), progress=False).run()
+    other = ModelConfig(channels=16, num_layers=3, max_seeds=8, k1=10, k2=6)
+    with pytest.raises(ValueError, match='num_layers'):
+        Trainer(other, _cfg(max_steps=2), tmp_path, _datasets(), progress=False).run(resume=True)
+
+
+def test_non_finite_steps_are_skipped(tmp_path, monkeypatch):
+    class Poisoned(TinyDataset):
+        def __getitem__(self, i):
+            item = super().__getitem__(i)
+            item['corr'][0, 0] = float('nan')
+            return item
+    Trainer(TINY, _cfg(max_steps=2), tmp_path / 'a', (Poisoned(8), None), progress=False).run()
+    ck = torch.load(tmp_path / 'a' / 'checkpoint.pt', weights_only=True)
+    assert ck['state']['skipped_steps'] == 2
+
+    import gpinet_ros.core.train as train_mod
+    real = train_mod.gpinet_loss
+
+    def nan_loss(*args, **kwargs):                  # finite input, non-finite gradients
+        terms = real(*args, **kwargs)
+        terms.total = terms.total * float('nan')
+        return terms
+    monkeypatch.setattr(train_mod, 'gpinet_loss', nan_loss)
+    Trainer(TINY, _cfg(max_steps=2), tmp_path / 'b', (TinyDataset(8), None),
+            progress=False).run()
+    ck = torch.load(tmp_path / 'b' / 'checkpoint.pt', weights_only=True)
+    assert ck['state']['skipped_steps'] == 2
+    assert all(torch.isfinite(v).all() for v in ck['model'].values() if v.is_floating_point())
+
+
+@pytest.mark.parametrize('profile', ['indoor', 'outdoor'])
+def test_shipped_train_yaml_loads(profile):
+    model_cfg, train_cfg = load_train_config(profile, ROOT / 'config' / f'train_{profile}.yaml')
+    assert train_cfg.profile == profile
+    assert model_cfg.inlier_threshold == (0.1 if profile == 'indoor' else 0.6)
+    with pytest.raises(ValueError, match='unknown'):
+        load_train_config(profile, None, {'train.bogus': 1})
+    args = build_parser().parse_args(['--profile', profile, '--epochs', '3', '--resume'])
+    assert args.epochs == 3 and args.resume
