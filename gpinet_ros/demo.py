@@ -48,16 +48,21 @@ def _icp_baseline(scans: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
     return out
 
 
-def _run_node(args: argparse.Namespace, clouds: list, params: Path) -> tuple[dict, dict, int]:
-    """Play the clouds through the node; returns ({scan: pose}, {scan: latency s}, node exit code)."""
+def run_node(args: argparse.Namespace, clouds: list, params: Path,
+             repeats: int = 1) -> tuple[list[dict], list[dict], int]:
+    """Play the clouds through the node ``repeats`` times (reset service in between).
+
+    Returns per repeat [{scan: pose}], [{scan: latency s}] and the node's exit code.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from nav_msgs.msg import Odometry
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+    from std_srvs.srv import Trigger
 
     from gpinet_ros.ros.conversions import ns_to_stamp, stamp_to_ns, transform_to_matrix
     from gpinet_ros.ros.process import installed_executable, node_command, start_node, stop_node
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import PointCloud2
 
     exe = None if args.module else installed_executable()
     cmd = node_command(params, {'qos.reliable': True}, executable=exe)
@@ -74,11 +79,12 @@ def _run_node(args: argparse.Namespace, clouds: list, params: Path) -> tuple[dic
 
     def on_diag(msg: DiagnosticArray) -> None:
         for s in msg.status:
-            if s.name.startswith('gpinet_register') and s.level != DiagnosticStatus.OK:
+            if (s.name.startswith('gpinet_register') and s.level != DiagnosticStatus.OK
+                    and any(w in s.message for w in ('nothing published', 'skipped', 'error'))):
                 failures[time.monotonic()] = s.message
 
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
-    result, latencies = {}, {}
+    results, all_latencies = [], []
     try:
         deadline = time.monotonic() + args.timeout
         while pub.get_subscription_count() < 1 or probe.count_publishers('odometry') < 1:
@@ -86,28 +92,36 @@ def _run_node(args: argparse.Namespace, clouds: list, params: Path) -> tuple[dic
                 raise RuntimeError('register_node did not come up (exit code '
                                    f'{proc.poll()}); rerun with --log node.log')
             rclpy.spin_once(probe, timeout_sec=0.1)
-        base = time.time_ns()
-        for i, cloud in enumerate(clouds):
-            stamp = base + int(i * args.period * 1e9)
-            cloud.header.stamp = ns_to_stamp(stamp)
-            sent = time.monotonic()
-            pub.publish(cloud)
-            deadline = sent + args.timeout
-            while stamp not in poses and time.monotonic() < deadline:
-                if any(t > sent for t in failures):
-                    break
-                rclpy.spin_once(probe, timeout_sec=0.05)
-            if stamp in poses:
-                result[i] = poses[stamp][1]
-                latencies[i] = poses[stamp][0] - sent
-            else:
-                why = [m for t, m in failures.items() if t > sent] or ['no odometry in time']
-                print(f'scan {i}: no odometry ({why[-1]})')
+        reset = probe.create_client(Trigger, 'reset')
+        for r in range(repeats):
+            if r:
+                future = reset.call_async(Trigger.Request())
+                rclpy.spin_until_future_complete(probe, future, timeout_sec=args.timeout)
+            result, latencies = {}, {}
+            base = time.time_ns()
+            for i, cloud in enumerate(clouds):
+                stamp = base + int(i * args.period * 1e9)
+                cloud.header.stamp = ns_to_stamp(stamp)
+                sent = time.monotonic()
+                pub.publish(cloud)
+                deadline = sent + args.timeout
+                while stamp not in poses and time.monotonic() < deadline:
+                    if any(t > sent for t in failures):
+                        break
+                    rclpy.spin_once(probe, timeout_sec=0.01)
+                if stamp in poses:
+                    result[i] = poses[stamp][1]
+                    latencies[i] = poses[stamp][0] - sent
+                else:
+                    why = [m for t, m in failures.items() if t > sent] or ['no odometry in time']
+                    print(f'scan {i}: no odometry ({why[-1]})')
+            results.append(result)
+            all_latencies.append(latencies)
     finally:
         probe.destroy_node()
         rclpy.try_shutdown()
         code = stop_node(proc)
-    return result, latencies, code
+    return results, all_latencies, code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f'KITTI clip: {len(scans)} scans from {data} ({len(scans[0])} points each); '
           f'params {params}')
     try:
-        poses, latencies, code = _run_node(args, clouds, params)
+        (poses,), (latencies,), code = run_node(args, clouds, params)
     except RuntimeError as exc:
         print(f'gpinet-demo: {exc}', file=sys.stderr)
         return 1

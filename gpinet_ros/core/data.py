@@ -29,6 +29,7 @@ from torch.utils.data import Dataset
 
 SPLITS = {'train': 0, 'val': 1}     # separate seed streams: the splits never share a scene
 SHARD_SIZE = 64
+GENERATOR = 'gpinet_ros.core.synthetic v1'
 
 
 def pair_seed(seed: int, split: str, index: int) -> np.random.SeedSequence:
@@ -128,9 +129,22 @@ def build_cache(profile: str, out_dir, num_pairs: int, seed: int = 0, num_worker
     pair_seed(seed, split, 0)       # validates the split
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    from .config import flatten
+
+    cfg = flatten(profile_config(profile))
     meta = {'profile': profile, 'split': split, 'seed': seed, 'num_pairs': num_pairs,
-            'shard_size': shard_size, 'generator': 'gpinet_ros.core.synthetic v1'}
-    (out_dir / 'meta.json').write_text(json.dumps(meta, indent=1))
+            'shard_size': shard_size, 'generator': GENERATOR,
+            'front_end': {k: v for k, v in cfg.items()
+                          if k.split('.')[0] in ('preprocess', 'features', 'correspondences')
+                          or k == 'nsm.inlier_threshold'}}
+    meta_path = out_dir / 'meta.json'
+    if meta_path.exists() and any(out_dir.glob('shard_*.npz')):
+        old = json.loads(meta_path.read_text())
+        for key in ('profile', 'split', 'seed', 'shard_size', 'generator', 'front_end'):
+            if old.get(key) != meta[key]:
+                raise ValueError(f'{out_dir}: existing shards were built with another {key} '
+                                 f'({old.get(key)!r}); use a new folder')
+    meta_path.write_text(json.dumps(meta, indent=1))
     n_shards = -(-num_pairs // shard_size)
     jobs = [(profile, str(out_dir), s, s * shard_size, min((s + 1) * shard_size, num_pairs),
              seed, split, threads)
@@ -189,6 +203,14 @@ def load_shards(cache_dir) -> dict:
             'inlier_threshold': thr.pop(), 'profile': str(parts[0]['profile'])}
 
 
+def summarize(cache_dir) -> str:
+    """One line about a cache split: pairs, correspondences, inlier ratio and overlap."""
+    d = load_shards(cache_dir)
+    k = np.diff(d['offsets'])
+    return (f'{cache_dir}: {d["profile"]}, {len(k)} pairs, K mean {k.mean():.0f} (min {k.min()}),'
+            f' threshold {d["inlier_threshold"]} m; {_summary(d["inlier_ratio"], d["overlap"])}')
+
+
 def random_rotation(rng: np.random.Generator, max_angle_deg: float = 180.0) -> np.ndarray:
     """Uniform on SO(3) for 180 degrees, else a uniform axis with angle U(0, max)."""
     if max_angle_deg >= 180.0:
@@ -212,8 +234,9 @@ class CorrespondenceDataset(Dataset):
     (so they always agree with them, jitter included).
     Augmentation: source half rotated (uniform SO(3) by default) and shifted up to
     max_translation per axis, T updated; Gaussian jitter on both halves; swap with swap_prob.
-    Randomness comes from (seed, epoch, index, draw count), so workers never repeat each
-    other; without augmentation the subset per index is fixed.
+    Randomness comes from (seed, epoch, index, draws of index since set_epoch): with
+    set_epoch every (epoch, index) is reproducible (bit-for-bit resume); without it repeated
+    draws still differ. Without augmentation the subset per index is fixed.
     """
 
     def __init__(self, cache_dir, num_correspondences: int, augment: bool = True, seed: int = 0,
@@ -233,7 +256,9 @@ class CorrespondenceDataset(Dataset):
         return len(self.data['T'])
 
     def set_epoch(self, epoch: int) -> None:
+        """Augmentation of (epoch, index) is then fixed, so a resumed run repeats it exactly."""
         self.epoch = int(epoch)
+        self._draws.clear()
 
     def pair(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Raw (corr (K, 6), labels (K,), T (4, 4)) of one cached pair."""
@@ -275,9 +300,9 @@ class CorrespondenceDataset(Dataset):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog='gpinet-make-data', description=__doc__.split('\n')[0])
-    p.add_argument('--profile', required=True, choices=('indoor', 'outdoor'))
+    p.add_argument('--profile', choices=('indoor', 'outdoor'))
     p.add_argument('--out', required=True, help='cache folder of one split (shards go here)')
-    p.add_argument('--num-pairs', type=int, required=True)
+    p.add_argument('--num-pairs', type=int)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--split', default='train', choices=tuple(SPLITS),
                    help='seed stream; val never shares a scene with train')
@@ -285,8 +310,14 @@ def main(argv=None) -> int:
     p.add_argument('--shard-size', type=int, default=SHARD_SIZE)
     p.add_argument('--workers', type=int, default=1, help='processes (one core each)')
     p.add_argument('--threads', type=int, default=1, help='torch threads per process')
+    p.add_argument('--summary', action='store_true', help='only describe the existing cache')
     args = p.parse_args(argv)
     try:
+        if args.summary:
+            print(summarize(args.out))
+            return 0
+        if args.profile is None or args.num_pairs is None:
+            p.error('--profile and --num-pairs are required to build a cache')
         build_cache(args.profile, args.out, args.num_pairs, args.seed, args.workers,
                     split=args.split, start=args.start, shard_size=args.shard_size,
                     threads=args.threads)

@@ -24,7 +24,7 @@ def inlier_labels(corr: Tensor, T: Tensor, threshold: float) -> Tensor:
 
 
 def feature_compatibility(feats: Tensor, sigma: Tensor | float) -> Tensor:
-    """M = clamp(1 - (1 - F F^T) / sigma^2, 0, 1) over L2-normalised feats (B, N, C) -> (B, N, N)."""
+    """M = clamp(1 - (1 - F F^T) / sigma^2, 0, 1), F L2-normalised: (B, N, C) -> (B, N, N)."""
     f = F.normalize(feats, dim=-1)
     return (1.0 - (1.0 - f @ f.transpose(1, 2)) / sigma ** 2).clamp(0.0, 1.0)
 

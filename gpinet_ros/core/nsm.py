@@ -33,11 +33,16 @@ def pairwise_distance(x: Tensor) -> Tensor:
     return torch.cdist(x, x, compute_mode='donot_use_mm_for_euclid_dist')
 
 
-def spatial_compatibility(src: Tensor, tgt: Tensor, sigma_d: float) -> Tensor:
-    """M_sc[i, j] = max(0, 1 - (|s_i - s_j| - |t_i - t_j|)^2 / sigma_d^2): (B, N, N)."""
-    d_src = pairwise_distance(src)
-    d_tgt = pairwise_distance(tgt)
-    return (1.0 - (d_src - d_tgt) ** 2 / sigma_d ** 2).clamp_min_(0.0)
+def spatial_compatibility(src: Tensor, tgt: Tensor, sigma_d: float,
+                          d_src: Tensor | None = None) -> Tensor:
+    """M_sc[i, j] = max(0, 1 - (|s_i - s_j| - |t_i - t_j|)^2 / sigma_d^2): (B, N, N).
+
+    d_src: the source's pairwise distances when the caller already has them.
+    """
+    if d_src is None:
+        d_src = pairwise_distance(src)
+    diff = pairwise_distance(tgt).sub_(d_src)
+    return diff.square_().div_(-sigma_d ** 2).add_(1.0).clamp_min_(0.0)
 
 
 def leading_eigenvector(M: Tensor, iterations: int = 10) -> Tensor:
@@ -57,7 +62,7 @@ def spectral_scores(M_sc: Tensor, iterations: int = 10) -> Tensor:
 
 
 def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_seeds: int,
-                 nms: bool = True) -> Tensor:
+                 nms: bool = True, d_src: Tensor | None = None) -> Tensor:
     """Indices (B, S) of seeds: local maxima of the score within `radius` in the source,
     then the best `ratio` of N (at most max_seeds). Without `nms`: plain top-k (training).
 
@@ -68,9 +73,8 @@ def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_s
     num = max(1, min(max_seeds, int(round(N * ratio)), N))
     ranked = scores
     if nms:
-        near = pairwise_distance(src) < radius                           # (B, N, N)
-        neighbour_best = torch.where(near, scores.unsqueeze(1), torch.full_like(
-            near, float('-inf'), dtype=scores.dtype)).amax(dim=2)        # (B, N)
+        near = (pairwise_distance(src) if d_src is None else d_src) < radius  # (B, N, N)
+        neighbour_best = scores.unsqueeze(1).masked_fill(~near, float('-inf')).amax(dim=2)
         is_peak = scores >= neighbour_best
         ranked = scores + is_peak.to(scores.dtype) * (scores.abs().amax() + 1.0) * 2.0
     return ranked.topk(num, dim=1).indices

@@ -19,7 +19,8 @@ from .correspondences import correspondence_xyz, match_features
 from .degeneracy import constraint_score
 from .features import CloudFeatures, compute_features
 from .geometry import pose_errors, transform_points
-from .nsm import refine_pose, select_seeds, spatial_compatibility, spectral_scores, two_stage_nsm
+from .nsm import (pairwise_distance, refine_pose, select_seeds, spatial_compatibility,
+                  spectral_scores, two_stage_nsm)
 from .refine import icp_cloud, icp_refine
 from .resources import share_path
 
@@ -86,13 +87,16 @@ def estimate_pose(corr: np.ndarray, nsm: NSMConfig, scorer: InlierScorer | None 
         c = torch.as_tensor(np.ascontiguousarray(corr), dtype=torch.float32,
                             device=device).unsqueeze(0)                     # (1, K, 6)
         src, tgt = c[..., :3], c[..., 3:]
-        M_sc = spatial_compatibility(src, tgt, nsm.sigma_d)
+        d_src = pairwise_distance(src)                                      # (1, K, K)
+        M_sc = spatial_compatibility(src, tgt, nsm.sigma_d, d_src)
         feats, feat_sigma = None, 1.0
         if scorer is None:
             scores = spectral_scores(M_sc, nsm.power_iterations)
         else:
             scores, feats, feat_sigma = scorer.score(c)
-        seeds = select_seeds(scores, src, nsm.inlier_threshold, nsm.seed_ratio, nsm.max_seeds)
+        seeds = select_seeds(scores, src, nsm.inlier_threshold, nsm.seed_ratio, nsm.max_seeds,
+                             d_src=d_src)
+        del d_src
         out = two_stage_nsm(src, tgt, scores, seeds, feats, feat_sigma, nsm.k1, nsm.k2,
                             nsm.inlier_threshold, nsm.sigma_d, nsm.power_iterations, M_sc)
         T, mask = refine_pose(src, tgt, out.transform, nsm.inlier_threshold,

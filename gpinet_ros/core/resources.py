@@ -20,7 +20,7 @@ def _candidates() -> list[Path]:
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
         if prefix:
             roots.append(Path(prefix) / 'share' / PACKAGE)
-    return roots
+    return list(dict.fromkeys(roots))          # the venv prefix may come twice
 
 
 def share_path(*parts: str) -> Path:

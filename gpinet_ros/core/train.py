@@ -38,8 +38,9 @@ class TrainConfig:
     """Training hyperparameters (the `train:` section of config/train_<profile>.yaml)."""
 
     profile: str = 'indoor'
-    data_dir: str = ''                  # cached shards; '' = data/cache/<profile>
-    val_data_dir: str = ''              # '' = hold out the last val_fraction of data_dir
+    data_dir: str = ''                  # cached shards; '' = cache/<profile>/train
+    val_data_dir: str = ''              # '' = cache/<profile>/val when it exists, else hold
+    #                                     out the last val_fraction of data_dir
     val_fraction: float = 0.1
     max_val_samples: int = 64           # validation pairs per epoch (CPU budget)
     num_correspondences: int = 1000
@@ -69,7 +70,8 @@ class TrainConfig:
                   (self.checkpoint_minutes > 0, 'checkpoint_minutes', '> 0')]
         for ok, name, rule in checks:
             if not ok:
-                raise ValueError(f'train.{name} = {getattr(self, name)!r} is invalid: must be {rule}')
+                raise ValueError(f'train.{name} = {getattr(self, name)!r} is invalid: '
+                                 f'must be {rule}')
         return self
 
 
@@ -130,11 +132,13 @@ def build_datasets(cfg: TrainConfig) -> tuple[Any, Any]:
     from torch.utils.data import Subset
 
     from .data import CorrespondenceDataset
-    data_dir = cfg.data_dir or f'data/cache/{cfg.profile}'
+    data_dir = cfg.data_dir or f'cache/{cfg.profile}/train'
+    val_dir = cfg.val_data_dir or (f'cache/{cfg.profile}/val'
+                                   if Path(f'cache/{cfg.profile}/val').is_dir() else '')
     train = CorrespondenceDataset(data_dir, cfg.num_correspondences, augment=cfg.augment,
                                   seed=cfg.seed)
-    if cfg.val_data_dir:
-        val = CorrespondenceDataset(cfg.val_data_dir, cfg.num_correspondences, augment=False,
+    if val_dir:
+        val = CorrespondenceDataset(val_dir, cfg.num_correspondences, augment=False,
                                     seed=cfg.seed + 1)
         return train, val
     n_val = int(round(len(train) * cfg.val_fraction))
@@ -149,6 +153,32 @@ def build_datasets(cfg: TrainConfig) -> tuple[Any, Any]:
 def collate(items: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
     return {k: torch.stack([torch.as_tensor(it[k], dtype=torch.float32) for it in items])
             for k in ('corr', 'labels', 'T')}
+
+
+def _datasets_of(dataset: Any) -> list[Any]:
+    return [d for d in (dataset, getattr(dataset, 'dataset', None)) if d is not None]
+
+
+def _dataset_state(dataset: Any) -> dict | None:
+    """A dataset's own resumable state (state_dict()), if it keeps any."""
+    for ds in _datasets_of(dataset):
+        if hasattr(ds, 'state_dict'):
+            return ds.state_dict()
+        if isinstance(getattr(ds, '_draws', None), dict):   # core.data's per-index draw count
+            return {'_draws': dict(ds._draws)}
+    return None
+
+
+def _load_dataset_state(dataset: Any, state: dict | None) -> None:
+    if state is None:
+        return
+    for ds in _datasets_of(dataset):
+        if hasattr(ds, 'load_state_dict'):
+            ds.load_state_dict(state)
+            return
+        if '_draws' in state and isinstance(getattr(ds, '_draws', None), dict):
+            ds._draws = dict(state['_draws'])
+            return
 
 
 def _set_epoch(dataset: Any, epoch: int) -> None:
@@ -242,7 +272,7 @@ class Trainer:
                    'train_config': dataclasses.asdict(self.cfg),
                    'model': self.model.state_dict(), 'optimizer': self.opt.state_dict(),
                    'state': dataclasses.asdict(s), 'best_state': self.best_state,
-                   'rng': _rng_state()}
+                   'rng': _rng_state(), 'dataset': _dataset_state(self.train_set)}
         tmp = path.with_name(path.name + '.tmp')
         torch.save(payload, tmp)
         tmp.replace(path)
@@ -265,6 +295,7 @@ class Trainer:
         self.state = _State(**ck['state'])
         self.best_state = ck['best_state']
         _set_rng_state(ck['rng'])
+        _load_dataset_state(self.train_set, ck.get('dataset'))
         log.info('resumed from %s at epoch %d step %d', path, self.state.epoch,
                  self.state.step_in_epoch)
 
@@ -440,7 +471,7 @@ def write_model_card(path: Path, model_cfg: ModelConfig, cfg: TrainConfig, s: _S
              f'{"on" if m.cross_enabled else "off"}), DMG {"on" if m.use_dmg else "off"}, '
              f'released-code variant {m.released_code_variant}',
              f'- metric scales: sigma_d {m.sigma_d} m, inlier threshold {m.inlier_threshold} m',
-             f'- data: {cfg.data_dir or f"data/cache/{cfg.profile}"}, {cfg.num_correspondences} '
+             f'- data: {cfg.data_dir or f"cache/{cfg.profile}/train"}, {cfg.num_correspondences} '
              f'correspondences per sample, {s.samples_seen} samples seen '
              f'({s.global_step} steps of batch {cfg.batch_size}, {s.epoch} epochs), '
              f'{s.skipped_steps} non-finite steps skipped',

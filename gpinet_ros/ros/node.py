@@ -67,10 +67,10 @@ class GPINetNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        from gpinet_ros.core.pipeline import OdometryEstimator, Registrator   # torch: slow
+        self._core, self._cfg = declare_config(self)    # bad parameters fail before torch loads
+        from gpinet_ros.core.pipeline import OdometryEstimator, Registrator
 
         self._Registrator = Registrator
-        self._core, self._cfg = declare_config(self)
         self._registrator = Registrator(self._core)
         self._odometry = OdometryEstimator(self._registrator)
         self._fallback = self._registrator.fallback_reason
@@ -102,7 +102,7 @@ class GPINetNode(Node):
             f'estimator {self._registrator.method}, '
             f'{"reliable" if self._cfg.qos.reliable else "best-effort"} inputs')
 
-    # --- setup ------------------------------------------------------------------------------------
+    # --- setup -----------------------------------------------------------------------------------
     def _make_io(self) -> None:
         cfg = self._cfg
         if cfg.qos.reliable:
@@ -138,7 +138,7 @@ class GPINetNode(Node):
         self._TFMessage = TFMessage
         return self.create_publisher(TFMessage, '/tf', 100)
 
-    # --- callbacks (executor thread): O(1), never block -------------------------------------------
+    # --- callbacks (executor thread): O(1), never block ------------------------------------------
     def _on_pair_input(self, side: int, msg: PointCloud2) -> None:
         now = time.monotonic()
         with self._lock:
@@ -202,7 +202,7 @@ class GPINetNode(Node):
         names = ', '.join(f'{p.name}={p.value!r}' for p in params)
         self.get_logger().info(f'parameters updated: {names}')
 
-    # --- worker thread ----------------------------------------------------------------------------
+    # --- worker thread ---------------------------------------------------------------------------
     def _work(self) -> None:
         seen_generation = 0
         while not self._stop.is_set():
@@ -306,12 +306,13 @@ class GPINetNode(Node):
             self._tf_pub.publish(self._TFMessage(transforms=[tf]))
         self._published(job, step.result, convert_ms)
 
-    # --- worker helpers ---------------------------------------------------------------------------
+    # --- worker helpers --------------------------------------------------------------------------
     def _convert(self, msg: PointCloud2, what: str, limit: int) -> np.ndarray:
         try:
             return cloud_to_xyz(msg, max_points=limit)
         except ValueError as exc:
-            raise ValueError(f'{what} cloud ({msg.header.frame_id or "no frame"}): {exc}') from None
+            frame = msg.header.frame_id or 'no frame'
+            raise ValueError(f'{what} cloud ({frame}): {exc}') from None
 
     def _features(self, xyz: np.ndarray, what: str) -> Any:
         try:
@@ -412,7 +413,7 @@ class GPINetNode(Node):
         except Exception:  # noqa: BLE001 - the context may be going down at shutdown
             pass
 
-    # --- teardown ---------------------------------------------------------------------------------
+    # --- teardown --------------------------------------------------------------------------------
     def destroy_node(self) -> None:
         self._stop.set()
         if self._worker.is_alive():

@@ -83,7 +83,8 @@ def specs(config: Any, core: bool, prefix: str = '') -> list[ParamSpec]:
             section = name.split('.')[0]
             read_only = section in CORE_READ_ONLY_SECTIONS or name in CORE_READ_ONLY
             value_range = meta.get('range', CORE_RANGES.get(name))
-            description = meta.get('description', f'{section} setting (see gpinet_ros.core.config)')
+            description = meta.get('description',
+                                   f'{section} setting (see gpinet_ros.core.config)')
         else:
             read_only, value_range = bool(meta.get('read_only')), meta.get('range')
             description = meta.get('description', '')

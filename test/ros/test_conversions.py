@@ -17,7 +17,7 @@ pytestmark = pytest.mark.ros
 
 def _cloud(struct: np.ndarray, fields, height=1, width=None, big_endian=False,
            row_pad=0) -> PointCloud2:
-    """A PointCloud2 from a structured array, with explicit PointFields and optional row padding."""
+    """A PointCloud2 from a structured array, explicit PointFields, optional row padding."""
     width = width or struct.shape[0] // height
     msg = PointCloud2(height=height, width=width, is_bigendian=big_endian)
     msg.fields = [PointField(name=n, offset=o, datatype=d, count=1) for n, o, d in fields]

@@ -1,4 +1,4 @@
-"""GPI-Net blocks and the full model: shapes, gradients, switches, a tiny overfit (CPU, seconds)."""
+"""GPI-Net blocks and the full model: shapes, gradients, switches, a tiny overfit (CPU)."""
 
 import math
 
@@ -51,7 +51,8 @@ def synthetic_corr(b: int = B, n: int = N, inlier_ratio: float = 0.4, seed: int 
 def _grad_reaches(x: torch.Tensor, out) -> bool:
     outs = out if isinstance(out, tuple) else (out,)
     sum(o.square().mean() for o in outs).backward()
-    return x.grad is not None and bool(x.grad.abs().sum() > 0) and bool(torch.isfinite(x.grad).all())
+    g = x.grad
+    return g is not None and bool(g.abs().sum() > 0) and bool(torch.isfinite(g).all())
 
 
 def _m_sc(n: int = N) -> torch.Tensor:

@@ -80,7 +80,8 @@ def test_resume_continues_bit_for_bit(tmp_path):
     for k in a['model']:
         assert torch.equal(a['model'][k], b['model'][k]), k
     assert a['state']['history'][0]['val_loss'] == b['state']['history'][0]['val_loss']
-    assert torch.equal(a['optimizer']['state'][0]['exp_avg'], b['optimizer']['state'][0]['exp_avg'])
+    assert torch.equal(a['optimizer']['state'][0]['exp_avg'],
+                       b['optimizer']['state'][0]['exp_avg'])
     assert 'resumed from' in (split / 'train.log').read_text()
 
 
@@ -125,3 +126,35 @@ def test_shipped_train_yaml_loads(profile):
         load_train_config(profile, None, {'train.bogus': 1})
     args = build_parser().parse_args(['--profile', profile, '--epochs', '3', '--resume'])
     assert args.epochs == 3 and args.resume
+
+
+def _fake_cache(folder: Path, pairs: int = 8, k: int = 80) -> Path:
+    """A cache split in core.data's shard format, built from TinyDataset pairs."""
+    import numpy as np
+    folder.mkdir(parents=True)
+    items = [TinyDataset(pairs, n=k)[i] for i in range(pairs)]
+    np.savez(folder / 'shard_00000.npz',
+             corr=np.concatenate([it['corr'].numpy() for it in items]),
+             labels=np.concatenate([it['labels'].numpy() for it in items]).astype(np.uint8),
+             offsets=np.arange(pairs + 1, dtype=np.int64) * k,
+             T=np.stack([it['T'].numpy() for it in items]),
+             overlap=np.ones(pairs, np.float32), inlier_ratio=np.full(pairs, 0.5, np.float32),
+             index=np.arange(pairs), inlier_threshold=np.float64(0.1),
+             profile=np.str_('indoor'), split=np.str_('train'), seed=np.int64(0))
+    return folder
+
+
+def test_resume_bit_for_bit_with_core_data(tmp_path):
+    pytest.importorskip('gpinet_ros.core.data')
+    cache = _fake_cache(tmp_path / 'cache')
+    cfg = dict(data_dir=str(cache), val_fraction=0.25)
+    straight, split = tmp_path / 'a', tmp_path / 'b'
+    Trainer(TINY, _cfg(max_steps=5, **cfg), straight, progress=False).run()
+    Trainer(TINY, _cfg(max_steps=2, **cfg), split, progress=False).run()
+    Trainer(TINY, _cfg(max_steps=4, **cfg), split, progress=False).run(resume=True)
+    Trainer(TINY, _cfg(max_steps=5, **cfg), split, progress=False).run(resume=True)
+    a = torch.load(straight / 'checkpoint.pt', weights_only=True)
+    b = torch.load(split / 'checkpoint.pt', weights_only=True)
+    assert a['state']['global_step'] == b['state']['global_step'] == 5
+    for k in a['model']:
+        assert torch.equal(a['model'][k], b['model'][k]), k

@@ -86,7 +86,7 @@ def plot_rr(report: dict, path: str | Path) -> None:
         ax.set_ylim(-5, 105)
         ax.set_title(f'{profile} ({npairs} pairs)')
         ax.grid(True, alpha=0.3)
-    axes[0][-1].legend(fontsize=8, loc='lower right')
+    axes[0][-1].legend(fontsize=8, loc='best')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -60,7 +60,8 @@ class ModelConfig:
         ]
         for ok, name, rule in checks:
             if not ok:
-                raise ValueError(f'model.{name} = {getattr(self, name)!r} is invalid: must be {rule}')
+                raise ValueError(f'model.{name} = {getattr(self, name)!r} is invalid: '
+                                 f'must be {rule}')
         return self
 
     def to_dict(self) -> dict[str, Any]:

@@ -55,7 +55,8 @@ def read_weights(path: str | Path) -> dict[str, Any]:
                          'archive of tensors)') from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError, KeyError,
             IndexError, TypeError, AttributeError) as exc:
-        raise ValueError(f'{path}: truncated or corrupt weights file ({_first_line(exc)})') from None
+        raise ValueError(f'{path}: truncated or corrupt weights file '
+                         f'({_first_line(exc)})') from None
     if not isinstance(payload, dict) or payload.get('format') != FORMAT:
         raise ValueError(f'{path}: not a gpinet_ros weights file (format != {FORMAT!r})')
     if payload.get('version') != VERSION:

@@ -1,4 +1,9 @@
-"""ROS fixtures: a per-run DDS domain, a probe node that polls with deadlines, node processes."""
+"""Helpers for the ROS tests: DDS domain per run, rclpy context, probe node, QoS, diagnostics.
+
+Not a conftest.py on purpose: test/unit modules import names from test/conftest.py as
+`conftest`, which a second conftest module would shadow. Test modules import the fixture
+`ros_context` from here.
+"""
 
 import os
 from pathlib import Path
@@ -6,7 +11,7 @@ import time
 
 import pytest
 
-# Before rclpy is imported anywhere: one DDS domain per test run, loopback only.
+# Before any rclpy.init(): one DDS domain per test run, loopback only.
 os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 200)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('AMENT_PREFIX_PATH', os.environ.get('VIRTUAL_ENV', ''))
@@ -54,14 +59,6 @@ class Probe:
         return future.result()
 
 
-@pytest.fixture(scope='session')
-def ros_context():
-    rclpy = pytest.importorskip('rclpy')
-    rclpy.init()
-    yield rclpy
-    rclpy.try_shutdown()
-
-
 def reliable_qos(depth: int = 10):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -74,3 +71,11 @@ def diagnostics_values(msg) -> dict:
         if s.name.startswith('gpinet_register'):
             return dict({kv.key: kv.value for kv in s.values}, level=s.level, message=s.message)
     return {}
+
+
+@pytest.fixture(scope='session')
+def ros_context():
+    rclpy = pytest.importorskip('rclpy')
+    rclpy.init()
+    yield rclpy
+    rclpy.try_shutdown()

@@ -1,0 +1,69 @@
+"""Newest-only slot and stamp pairing (pure Python)."""
+
+import threading
+
+import pytest
+
+from gpinet_ros.ros.handoff import LatestSlot, StampPairer
+
+S, T = StampPairer.SOURCE, StampPairer.TARGET
+MS = 1_000_000
+
+
+def test_slot_keeps_newest_and_counts_drops():
+    slot = LatestSlot()
+    assert slot.take(0.01) is None
+    assert not slot.put('a') and slot.put('b') and slot.dropped == 1
+    assert slot.pending == 1 and slot.take(0.01) == 'b' and slot.pending == 0
+    got = []
+    t = threading.Thread(target=lambda: got.append(slot.take(5.0)))
+    t.start()
+    slot.put('c')
+    t.join(5.0)
+    assert got == ['c']
+
+
+def test_pairs_within_slop_in_either_order():
+    p = StampPairer(50 * MS)
+    assert p.add(S, 1000 * MS, 's1') is None
+    assert p.add(T, 1030 * MS, 't1') == ('s1', 't1')
+    assert p.add(T, 2000 * MS, 't2') is None
+    assert p.add(S, 2000 * MS, 's2') == ('s2', 't2')
+
+
+def test_far_stamps_do_not_pair_and_are_evicted():
+    p = StampPairer(10 * MS, buffer_size=2)
+    for i in range(4):
+        assert p.add(S, (1000 + 100 * i) * MS, f's{i}') is None
+    assert p.unpaired == 2
+    assert p.add(T, 5000 * MS, 't') is None
+
+
+def test_out_of_order_and_duplicate_refused():
+    p = StampPairer(10 * MS)
+    p.add(S, 1000 * MS, 's')
+    assert p.add(T, 1000 * MS, 't')
+    with pytest.raises(ValueError, match='duplicate'):
+        p.add(S, 1000 * MS, 's again')
+    with pytest.raises(ValueError, match='out-of-order'):
+        p.add(T, 900 * MS, 'old')
+    assert p.stale == 2
+
+
+def test_closest_partner_wins_and_older_ones_go():
+    p = StampPairer(100 * MS)
+    p.add(T, 1000 * MS, 't1')
+    p.add(T, 1060 * MS, 't2')
+    assert p.add(S, 1050 * MS, 's') == ('s', 't2')
+    assert p.unpaired == 1
+
+
+def test_latched_target():
+    p = StampPairer(0, latch_target=True)
+    assert p.add(S, 1 * MS, 'early') is None            # waits for the first map
+    assert p.add(T, 0, 'map') == ('early', 'map')
+    assert p.add(S, 5 * MS, 's') == ('s', 'map')
+    assert p.add(T, 0, 'map2') is None                  # re-sent map (same stamp) accepted
+    assert p.add(S, 6 * MS, 's2') == ('s2', 'map2')
+    p.reset()
+    assert p.latched is None
