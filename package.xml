@@ -18,9 +18,13 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- torch, open3d, small_gicp: pinned pip packages (requirements.txt), no rosdep keys -->
+  <!-- torch, open3d, small_gicp, rosbags: pinned pip packages (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

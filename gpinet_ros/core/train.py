@@ -16,6 +16,7 @@ import dataclasses
 import logging
 import math
 import random
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -250,6 +251,7 @@ class Trainer:
                              f'batch ({cfg.batch_size})')
         self.state = _State(history=[])
         self.best_state: dict | None = None
+        self.stop_requested = False                  # set by request_stop (signal handlers)
         self._handler = _file_logger(self.out / 'train.log')
 
     # public ---------------------------------------------------------------------------------
@@ -264,6 +266,10 @@ class Trainer:
         finally:
             log.removeHandler(self._handler)
             self._handler.close()
+
+    def request_stop(self) -> None:
+        """Finish cleanly after the current step: checkpoint, best weights, model card."""
+        self.stop_requested = True
 
     def save_checkpoint(self, path: Path) -> None:
         s = self.state
@@ -326,7 +332,7 @@ class Trainer:
                 bar.set_postfix(loss=f'{loss:.4f}', lr=f'{lr:.1e}')
                 if s.global_step % 10 == 0:
                     log.info('epoch %d step %d loss %.4f', s.epoch, s.step_in_epoch, loss)
-                if (cfg.max_steps and s.global_step >= cfg.max_steps) or (
+                if self.stop_requested or (cfg.max_steps and s.global_step >= cfg.max_steps) or (
                         cfg.max_minutes and time.monotonic() - t_session >= 60 * cfg.max_minutes):
                     stop = True
                     break
@@ -514,6 +520,17 @@ def _one_line(exc: BaseException) -> str:
     return lines[0][:160] if lines else type(exc).__name__
 
 
+def _stop_on_signals(trainer: Trainer) -> None:
+    """First SIGINT/SIGTERM: stop after the current step and write everything; second: abort."""
+    def handler(signum, frame):
+        if trainer.stop_requested:
+            raise KeyboardInterrupt
+        trainer.request_stop()
+        print('gpinet-train: stopping after this step (again to abort)', file=sys.stderr)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='gpinet-train', description='Train GPI-Net on cached '
                                 'correspondence shards (see gpinet-make-data).')
@@ -550,8 +567,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and not config and (out / 'config.yaml').is_file():
             config = out / 'config.yaml'            # resume with the config used
         model_cfg, train_cfg = load_train_config(args.profile, config, overrides)
-        result = Trainer(model_cfg, train_cfg, out, progress=not args.no_progress).run(
-            resume=args.resume)
+        trainer = Trainer(model_cfg, train_cfg, out, progress=not args.no_progress)
+        _stop_on_signals(trainer)
+        result = trainer.run(resume=args.resume)
     except ValueError as exc:
         print(f'gpinet-train: error: {exc}', file=sys.stderr)
         return 2

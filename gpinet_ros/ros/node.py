@@ -18,7 +18,7 @@ import threading
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -37,11 +37,10 @@ from gpinet_ros.ros.conversions import (cloud_to_xyz, matrix_to_odometry, matrix
                                         stamp_to_ns, xyz_to_cloud)
 from gpinet_ros.ros.handoff import LatestSlot, StampPairer
 from gpinet_ros.ros.markers import correspondence_markers
+from gpinet_ros.ros.outputs import diagnostics_array, fill_twist, step_covariance
 from gpinet_ros.ros.params import apply_updates, declare_config
 
 NODE_NAME = 'gpinet_register'
-_LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
-          'error': DiagnosticStatus.ERROR}
 
 
 @dataclass
@@ -50,16 +49,6 @@ class _Job:
     generation: int         # reset() bumps it; results of older jobs are discarded
     msgs: tuple             # (source, target) or (scan,)
     received: float         # time.monotonic() at the callback
-
-
-def _step_covariance(result: Any, inlier_threshold: float) -> np.ndarray:
-    """Heuristic (6, 6) covariance of one scan-to-scan step (x y z rx ry rz).
-
-    sigma_t = inlier threshold / sqrt(inliers) (>= 1 cm), sigma_r = sigma_t / 10 m lever arm:
-    a documented stand-in until the core exposes the ICP Hessian.
-    """
-    sigma_t = max(inlier_threshold / np.sqrt(max(result.num_inliers, 1)), 0.01)
-    return np.diag([sigma_t ** 2] * 3 + [(sigma_t / 10.0) ** 2] * 3)
 
 
 class GPINetNode(Node):
@@ -76,7 +65,7 @@ class GPINetNode(Node):
         self._fallback = self._registrator.fallback_reason
         if self._fallback:
             self.get_logger().warning(self._fallback)
-        self._pending_core = None                       # set by post-set, applied by the worker
+        self._wanted_core = self._core                  # set by post-set, applied by the worker
         self._lock = threading.Lock()
         self._slot = LatestSlot()
         self._stop = threading.Event()
@@ -184,13 +173,13 @@ class GPINetNode(Node):
 
     def _validate_params(self, params: list) -> SetParametersResult:
         try:
-            apply_updates(self._pending_core or self._core, self._cfg, params)
+            apply_updates(self._wanted_core, self._cfg, params)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params: list) -> None:
-        base = self._pending_core or self._core
+        base = self._wanted_core
         core, cfg = apply_updates(base, self._cfg, params)
         self._cfg = cfg
         if self._cfg.mode == 'pair':
@@ -198,7 +187,7 @@ class GPINetNode(Node):
                 self._pairer.slop_ns = int(cfg.sync.slop * 1e9)
                 self._pairer.latch_target = cfg.sync.latch_target
         if core is not base:
-            self._pending_core = core               # the worker rebuilds between jobs
+            self._wanted_core = core                # the worker rebuilds between jobs
         names = ', '.join(f'{p.name}={p.value!r}' for p in params)
         self.get_logger().info(f'parameters updated: {names}')
 
@@ -232,8 +221,8 @@ class GPINetNode(Node):
                              log=False)
 
     def _apply_pending_core(self) -> None:
-        core, self._pending_core = self._pending_core, None
-        if core is None:
+        core = self._wanted_core
+        if core is self._core:
             return
         old = self._registrator
         self._registrator = self._Registrator(core, scorer=old.scorer)
@@ -292,13 +281,13 @@ class GPINetNode(Node):
         stamp_ns = stamp_to_ns(msg.header.stamp)
         if step.result is not None:
             R = step.pose[:3, :3]
-            cov = _step_covariance(step.result, self._core.nsm.inlier_threshold)
+            cov = step_covariance(step.result.num_inliers, self._core.nsm.inlier_threshold)
             rot = np.kron(np.eye(2), R)                 # step noise expressed in the odom frame
             self._odom_cov = self._odom_cov + rot @ cov @ rot.T
         odom = matrix_to_odometry(step.pose, msg.header.stamp, cfg.odom_frame, child,
                                   self._odom_cov)
         if self._odom_prev is not None and step.result is not None:
-            self._fill_twist(odom, step.result.transform, stamp_ns - self._odom_prev[0])
+            fill_twist(odom, step.result.transform, stamp_ns - self._odom_prev[0])
         self._odom_prev = (stamp_ns, step.pose)
         self._odom_pub.publish(odom)
         if self._tf_pub is not None and cfg.publish_tf:
@@ -338,20 +327,6 @@ class GPINetNode(Node):
         msg = result.message if result is not None else 'first scan: odometry origin'
         self._report('ok', msg, result=result, convert_ms=convert_ms, latency_ms=latency,
                      log=False)
-
-    @staticmethod
-    def _fill_twist(odom: Odometry, T_prev_curr: np.ndarray, dt_ns: int) -> None:
-        if dt_ns <= 0:
-            return
-        dt = dt_ns * 1e-9
-        v = T_prev_curr[:3, 3] / dt
-        R = T_prev_curr[:3, :3]
-        angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
-        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        w = axis / (2 * np.sin(angle)) * angle / dt if angle > 1e-9 else axis / (2 * dt)
-        t = odom.twist.twist
-        t.linear.x, t.linear.y, t.linear.z = (float(x) for x in v)
-        t.angular.x, t.angular.y, t.angular.z = (float(x) for x in w)
 
     def _note_frames(self, src_frame: str, tgt_frame: str) -> None:
         key = (src_frame, tgt_frame)
@@ -402,12 +377,8 @@ class GPINetNode(Node):
             level = 'warn' if level == 'ok' else level
             message = f'{message} [{self._fallback}]'
         values.update(last, mode=self._cfg.mode, estimator=self._registrator.method)
-        status = DiagnosticStatus(level=_LEVEL[level], name=f'{NODE_NAME}: registration',
-                                  message=message[:500], hardware_id=self.get_name(),
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in
-                                          values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg = diagnostics_array(f'{NODE_NAME}: registration', level, message, values,
+                                self.get_name(), self.get_clock().now().to_msg())
         try:
             self._diag_pub.publish(msg)
         except Exception:  # noqa: BLE001 - the context may be going down at shutdown

@@ -75,7 +75,9 @@ def diagnostics_values(msg) -> dict:
 
 @pytest.fixture(scope='session')
 def ros_context():
+    """The default rclpy context; each importing module gets this fixture, so init once."""
     rclpy = pytest.importorskip('rclpy')
-    rclpy.init()
+    if not rclpy.ok():
+        rclpy.init()
     yield rclpy
     rclpy.try_shutdown()

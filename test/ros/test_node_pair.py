@@ -120,8 +120,11 @@ def test_pair_returns_reference_pose_with_markers(pair_node, clouds):
     aligned = pair_node.spin_until(lambda: pair_node.aligned, 10.0, 'aligned_points')[-1]
     assert aligned.header.frame_id == 'cam_tgt'
     assert cloud_to_xyz(aligned).shape[0] == cloud_to_xyz(src).shape[0]
-    values = diagnostics_values(pair_node.diags[-1])
+    values = pair_node.spin_until(lambda: _diag_after(
+        pair_node, 0, lambda v: v['level'] == b'\x00' and 'inlier_ratio' in v), 10.0,
+        'confidence on /diagnostics')
     assert float(values['inlier_ratio']) > 0 and 'time_estimate_ms' in values
+    assert float(values['latency_ms']) > 0 and int(values['num_inliers']) >= 12
 
 
 def test_callbacks_keep_running_while_registering(pair_node, clouds):
@@ -138,8 +141,8 @@ def test_callbacks_keep_running_while_registering(pair_node, clouds):
     values = pair_node.spin_until(lambda: _diag_after(
         pair_node, start, lambda v: int(v['dropped']) >= 1), 10.0, 'dropped count')
     # not every pair was registered, but every cloud was received
-    pair_node.spin_until(lambda: int(diagnostics_values(pair_node.diags[-1])['received']) >= 12,
-                         10.0, 'received count')
+    pair_node.spin_until(lambda: int(diagnostics_values(pair_node.diags[-1]).get(
+        'received', 0)) >= 12, 10.0, 'received count')
     done = [s for s in stamps if _transform_at(pair_node, s)]
     assert len(done) < len(stamps)
 

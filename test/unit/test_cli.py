@@ -2,7 +2,9 @@ import json
 import subprocess
 import sys
 
-from conftest import DATA
+from pathlib import Path
+
+DATA = Path(__file__).resolve().parents[2] / 'data'
 
 
 def _run(*args):
