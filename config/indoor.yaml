@@ -30,8 +30,7 @@ gpinet_register:
       min_points: 100
       max_points: 5000000
     features:
-      normal_radius: 0.1
-      normal_max_nn: 30
+      normal_neighbors: 30
       fpfh_radius: 0.25
       fpfh_max_nn: 100
       num_keypoints: 2500
@@ -66,4 +65,3 @@ gpinet_register:
       min_constraint: 0.05
     odometry:
       constant_velocity: true
-      prior_min_fitness: 0.6

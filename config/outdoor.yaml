@@ -30,8 +30,7 @@ gpinet_register:
       min_points: 100
       max_points: 5000000
     features:
-      normal_radius: 0.9
-      normal_max_nn: 15
+      normal_neighbors: 15
       fpfh_radius: 1.5
       fpfh_max_nn: 25
       num_keypoints: 1500
@@ -66,4 +65,3 @@ gpinet_register:
       min_constraint: 0.05
     odometry:
       constant_velocity: true
-      prior_min_fitness: 0.6

@@ -19,95 +19,119 @@ METHODS = ('gpinet', 'nsm')
 ICP_METHODS = ('none', 'gicp', 'plane_icp', 'icp')
 
 
+def _param(default: Any, description: str, lo: float | None = None, hi: float | None = None,
+           choices: tuple[str, ...] | None = None) -> Any:
+    """A config field with the metadata that validate() and the ROS descriptors read."""
+    return field(default=default, metadata={
+        'description': description, 'range': None if lo is None else (lo, hi),
+        'choices': choices})
+
+
 @dataclass(frozen=True)
 class PreprocessConfig:
     """Cleaning and downsampling applied to every cloud."""
 
-    voxel_size: float = 0.05        # metres; the grid every later radius is scaled to
-    min_range: float = 0.0          # drop points closer than this to the sensor; 0 = keep all
-    max_range: float = 0.0          # drop points farther than this; 0 = keep all
-    min_points: int = 100           # fewer points after downsampling is an error
-    max_points: int = 5_000_000     # larger inputs are refused before any work is done
+    voxel_size: float = _param(0.05, 'voxel grid in metres; radii below scale with it',
+                               1e-3, 10.0)
+    min_range: float = _param(0.0, 'drop points closer to the sensor (m); 0 = keep all',
+                              0.0, 1000.0)
+    max_range: float = _param(0.0, 'drop points farther from the sensor (m); 0 = keep all',
+                              0.0, 1000.0)
+    min_points: int = _param(100, 'fewer points after downsampling is an error', 3, 10**6)
+    max_points: int = _param(5_000_000, 'larger inputs are refused before any work', 10, 10**8)
 
 
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Normals and FPFH descriptors (Open3D), computed for the keypoints only."""
+    """Normals (small_gicp, k nearest) and FPFH (Open3D), computed for the keypoints only."""
 
-    normal_radius: float = 0.10
-    normal_max_nn: int = 30
-    fpfh_radius: float = 0.25
-    fpfh_max_nn: int = 100
-    num_keypoints: int = 2500       # keypoint budget per cloud = correspondence budget
-    seed: int = 0                   # keypoint sampling is deterministic per cloud
+    normal_neighbors: int = _param(30, 'neighbours per normal / covariance', 3, 1000)
+    fpfh_radius: float = _param(0.25, 'FPFH support radius (m)', 1e-3, 100.0)
+    fpfh_max_nn: int = _param(100, 'FPFH neighbours at most; drives the cost', 3, 1000)
+    num_keypoints: int = _param(2500, 'keypoint budget per cloud = correspondence budget',
+                                10, 100_000)
+    seed: int = _param(0, 'keypoint sampling seed (deterministic per cloud)', 0, 2**31 - 1)
 
 
 @dataclass(frozen=True)
 class CorrespondenceConfig:
     """Nearest neighbours in L2-normalised FPFH space."""
 
-    mutual: bool = False            # one-directional works better for learned filters
+    mutual: bool = _param(False, 'keep only mutual nearest neighbours (one-directional '
+                                 'works better for learned filters)')
 
 
 @dataclass(frozen=True)
 class NSMConfig:
     """Seeds, two-stage neural spatial matching and hypothesis selection."""
 
-    inlier_threshold: float = 0.10  # metres; residual under which a correspondence is an inlier
-    sigma_d: float = 0.10           # metres; length scale of the spatial compatibility
-    seed_ratio: float = 0.1         # share of correspondences kept as seeds after NMS
-    max_seeds: int = 200            # cap on hypotheses (CPU budget)
-    k1: int = 30                    # consensus set size after stage one
-    k2: int = 20                    # consensus set size after stage two
-    power_iterations: int = 10
-    refine_iterations: int = 20     # re-weighted least-squares rounds on the inliers
+    inlier_threshold: float = _param(0.10, 'residual (m) under which a correspondence is an '
+                                           'inlier', 1e-3, 100.0)
+    sigma_d: float = _param(0.10, 'length scale (m) of the spatial compatibility', 1e-3, 100.0)
+    seed_ratio: float = _param(0.1, 'share of correspondences kept as seeds after NMS',
+                               1e-3, 1.0)
+    max_seeds: int = _param(200, 'cap on hypotheses (CPU budget)', 1, 10_000)
+    k1: int = _param(30, 'consensus set size after stage one', 3, 1000)
+    k2: int = _param(20, 'consensus set size after stage two (<= k1)', 3, 1000)
+    power_iterations: int = _param(10, 'power-iteration steps for the leading eigenvector',
+                                   1, 1000)
+    refine_iterations: int = _param(20, 're-weighted least-squares rounds on the inliers',
+                                    0, 1000)
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Which inlier scorer feeds the NSM, and where it runs."""
 
-    method: str = 'nsm'             # 'gpinet' (learned scores + features) | 'nsm' (network-free)
-    weights: str = ''               # '' = the profile's shipped weights; else a .pt file
-    fallback_to_nsm: bool = False   # unusable weights: run network-free instead of failing
-    device: str = 'cpu'
-    num_threads: int = 0            # torch intra-op threads; 0 = torch's default
+    method: str = _param('nsm', "'gpinet' (learned scores + features) or 'nsm' "
+                                '(network-free)', choices=METHODS)
+    weights: str = _param('', "GPI-Net weights file; '' = the profile's shipped weights")
+    fallback_to_nsm: bool = _param(False, 'unusable weights: run network-free instead of '
+                                          'failing')
+    device: str = _param('cpu', "torch device, e.g. 'cpu' or 'cuda'")
+    num_threads: int = _param(0, "torch intra-op threads; 0 = torch's default", 0, 256)
 
 
 @dataclass(frozen=True)
 class RefineConfig:
     """Local refinement of the global estimate on the downsampled clouds (small_gicp)."""
 
-    icp: str = 'gicp'               # 'none' | 'gicp' | 'plane_icp' | 'icp'
-    max_correspondence_distance: float = 0.15
-    max_iterations: int = 30
-    max_correction_deg: float = 10.0    # larger ICP corrections are rejected as divergence
-    max_correction_m: float = 0.5
+    icp: str = _param('gicp', 'local refinement after the global estimate',
+                      choices=ICP_METHODS)
+    max_correspondence_distance: float = _param(0.15, 'ICP matching distance (m)',
+                                                1e-3, 100.0)
+    max_iterations: int = _param(30, 'ICP iterations at most', 1, 1000)
+    max_correction_deg: float = _param(10.0, 'larger ICP rotations are rejected as '
+                                             'divergence', 0.0, 180.0)
+    max_correction_m: float = _param(0.5, 'larger ICP translations are rejected as '
+                                          'divergence', 0.0, 1000.0)
 
 
 @dataclass(frozen=True)
 class AcceptanceConfig:
     """When a result counts as a success (see RegistrationResult.confidence)."""
 
-    min_inliers: int = 12
-    min_inlier_ratio: float = 0.02
-    min_agreement: float = 0.0      # share of hypotheses agreeing with the chosen one
-    min_constraint: float = 0.05    # geometry must pin down all 6 DoF (core/degeneracy.py)
+    min_inliers: int = _param(12, 'inlier correspondences needed', 3, 10**6)
+    min_inlier_ratio: float = _param(0.02, 'inlier share needed', 0.0, 1.0)
+    min_agreement: float = _param(0.0, 'share of strong hypotheses that must agree with the '
+                                       'chosen one', 0.0, 1.0)
+    min_constraint: float = _param(0.05, 'geometry must pin down all 6 DoF '
+                                         '(core/degeneracy.py)', 0.0, 1.0)
 
 
 @dataclass(frozen=True)
 class OdometryConfig:
     """Scan-to-scan odometry on top of pair registration."""
 
-    constant_velocity: bool = True  # try the last motion as a prior before global registration
-    prior_min_fitness: float = 0.6  # ICP fitness that accepts the prior without a global search
+    constant_velocity: bool = _param(True, 'try ICP from the last motion when the global '
+                                           'estimate is rejected')
 
 
 @dataclass(frozen=True)
 class GPINetConfig:
     """The whole pipeline for one profile."""
 
-    profile: str = 'indoor'
+    profile: str = _param('indoor', f'defaults of one of {PROFILES}', choices=PROFILES)
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     correspondences: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
@@ -119,47 +143,44 @@ class GPINetConfig:
 
     def validate(self) -> 'GPINetConfig':
         """Raise ValueError naming the first bad field; return self when all are valid."""
-        checks = [
-            (self.profile in PROFILES, 'profile', f'one of {PROFILES}'),
-            (self.preprocess.voxel_size > 0, 'preprocess.voxel_size', '> 0'),
-            (self.preprocess.min_range >= 0, 'preprocess.min_range', '>= 0'),
-            (self.preprocess.max_range == 0 or self.preprocess.max_range > self.preprocess.min_range,
-             'preprocess.max_range', '0 or > preprocess.min_range'),
-            (self.preprocess.min_points >= 3, 'preprocess.min_points', '>= 3'),
-            (self.preprocess.max_points > self.preprocess.min_points, 'preprocess.max_points',
-             '> preprocess.min_points'),
-            (self.features.normal_radius > 0, 'features.normal_radius', '> 0'),
-            (self.features.fpfh_radius > 0, 'features.fpfh_radius', '> 0'),
-            (self.features.normal_max_nn >= 3, 'features.normal_max_nn', '>= 3'),
-            (self.features.fpfh_max_nn >= 3, 'features.fpfh_max_nn', '>= 3'),
-            (self.features.num_keypoints >= 10, 'features.num_keypoints', '>= 10'),
-            (self.nsm.inlier_threshold > 0, 'nsm.inlier_threshold', '> 0'),
-            (self.nsm.sigma_d > 0, 'nsm.sigma_d', '> 0'),
-            (0 < self.nsm.seed_ratio <= 1, 'nsm.seed_ratio', 'in (0, 1]'),
-            (self.nsm.max_seeds >= 1, 'nsm.max_seeds', '>= 1'),
-            (self.nsm.k1 >= 3, 'nsm.k1', '>= 3'),
-            (3 <= self.nsm.k2 <= self.nsm.k1, 'nsm.k2', 'in [3, nsm.k1]'),
-            (self.nsm.power_iterations >= 1, 'nsm.power_iterations', '>= 1'),
-            (self.nsm.refine_iterations >= 0, 'nsm.refine_iterations', '>= 0'),
-            (self.estimator.method in METHODS, 'estimator.method', f'one of {METHODS}'),
-            (self.estimator.num_threads >= 0, 'estimator.num_threads', '>= 0'),
-            (self.refine.icp in ICP_METHODS, 'refine.icp', f'one of {ICP_METHODS}'),
-            (self.refine.max_correspondence_distance > 0,
-             'refine.max_correspondence_distance', '> 0'),
-            (self.refine.max_iterations >= 1, 'refine.max_iterations', '>= 1'),
-            (self.acceptance.min_inliers >= 3, 'acceptance.min_inliers', '>= 3'),
-            (0 <= self.acceptance.min_inlier_ratio <= 1, 'acceptance.min_inlier_ratio',
-             'in [0, 1]'),
-            (0 <= self.acceptance.min_agreement <= 1, 'acceptance.min_agreement', 'in [0, 1]'),
-            (0 <= self.acceptance.min_constraint <= 1, 'acceptance.min_constraint',
-             'in [0, 1]'),
-            (0 <= self.odometry.prior_min_fitness <= 1, 'odometry.prior_min_fitness',
-             'in [0, 1]'),
+        if self.profile not in PROFILES:
+            raise ValueError(f'profile = {self.profile!r} is invalid: must be one of {PROFILES}')
+        for name, value, meta in _leaves(self):
+            lo, hi = meta.get('range') or (None, None)
+            if lo is not None and not lo <= value <= hi:
+                raise ValueError(f'{name} = {value!r} is invalid: must be in [{lo}, {hi}]')
+            if meta.get('choices') and value not in meta['choices']:
+                raise ValueError(f'{name} = {value!r} is invalid: must be one of '
+                                 f'{meta["choices"]}')
+        pre, nsm = self.preprocess, self.nsm
+        cross = [
+            (pre.max_range == 0 or pre.max_range > pre.min_range, 'preprocess.max_range',
+             '0 or > preprocess.min_range'),
+            (pre.max_points > pre.min_points, 'preprocess.max_points', '> preprocess.min_points'),
+            (nsm.k2 <= nsm.k1, 'nsm.k2', '<= nsm.k1'),
         ]
-        for ok, name, rule in checks:
+        for ok, name, rule in cross:
             if not ok:
                 raise ValueError(f'{name} = {get_field(self, name)!r} is invalid: must be {rule}')
         return self
+
+
+def _leaves(config: Any, prefix: str = ''):
+    """(dotted name, value, field metadata) of every leaf."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _leaves(value, f'{prefix}{f.name}.')
+        else:
+            yield f'{prefix}{f.name}', value, f.metadata
+
+
+def field_metadata(dotted: str) -> Mapping[str, Any]:
+    """Description, range and choices of a core field (for ROS parameter descriptors)."""
+    for name, _, meta in _leaves(GPINetConfig()):
+        if name == dotted:
+            return meta
+    raise ValueError(f'unknown config field {dotted!r}')
 
 
 def profile_config(profile: str) -> GPINetConfig:
@@ -171,8 +192,8 @@ def profile_config(profile: str) -> GPINetConfig:
             profile='outdoor',
             preprocess=PreprocessConfig(voxel_size=0.30, min_range=2.0, max_range=80.0),
             # Neighbourhood sizes drive the FPFH cost: budgeted for <= 150 ms per scan.
-            features=FeatureConfig(normal_radius=0.9, normal_max_nn=15, fpfh_radius=1.5,
-                                   fpfh_max_nn=25, num_keypoints=1500),
+            features=FeatureConfig(normal_neighbors=15, fpfh_radius=1.5, fpfh_max_nn=25,
+                                   num_keypoints=1500),
             nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6, max_seeds=100),
             refine=RefineConfig(max_correspondence_distance=1.0, max_correction_m=2.0),
         )

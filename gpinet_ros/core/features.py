@@ -8,6 +8,7 @@ import numpy as np
 
 from .config import GPINetConfig
 from .preprocess import preprocess
+from .refine import icp_cloud
 
 
 @dataclass(frozen=True)
@@ -44,11 +45,15 @@ def compute_features(points: np.ndarray, config: GPINetConfig) -> CloudFeatures:
     t0 = time.perf_counter()
     xyz = preprocess(points, config.preprocess)
     t1 = time.perf_counter()
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(feat.normal_radius,
-                                                              feat.normal_max_nn))
+    # small_gicp estimates normals and covariances in one multi-threaded pass; the same cloud
+    # and KD-tree then serve ICP, so a scan is prepared once however often it is matched.
+    icp = icp_cloud(xyz, feat.normal_neighbors)
+    normals = np.asarray(icp[0].normals())[:, :3]
     # A consistent sign makes FPFH comparable across scans; sensors look from the origin.
-    pcd.orient_normals_towards_camera_location(np.zeros(3))
+    flip = np.einsum('ij,ij->i', normals, xyz) > 0
+    normals[flip] *= -1.0
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    pcd.normals = o3d.utility.Vector3dVector(normals)
     t2 = time.perf_counter()
     keypoints = sample_keypoints(len(xyz), feat.num_keypoints, feat.seed)
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(
@@ -59,4 +64,4 @@ def compute_features(points: np.ndarray, config: GPINetConfig) -> CloudFeatures:
     t3 = time.perf_counter()
     timings = {'preprocess': 1e3 * (t1 - t0), 'normals': 1e3 * (t2 - t1),
                'fpfh': 1e3 * (t3 - t2)}
-    return CloudFeatures(xyz, np.asarray(pcd.normals), keypoints, desc, timings)
+    return CloudFeatures(xyz, normals, keypoints, desc, timings, {'icp': icp})

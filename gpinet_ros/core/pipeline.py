@@ -21,7 +21,7 @@ from .features import CloudFeatures, compute_features
 from .geometry import pose_errors, transform_points
 from .nsm import (pairwise_distance, refine_pose, select_seeds, spatial_compatibility,
                   spectral_scores, two_stage_nsm)
-from .refine import icp_cloud, icp_refine
+from .refine import icp_refine
 from .resources import share_path
 
 
@@ -181,10 +181,6 @@ class Registrator:
         ref = self.config.refine
         if ref.icp == 'none':
             return T, 'no icp'
-        voxel = self.config.preprocess.voxel_size
-        for f in (src, tgt):
-            if 'icp' not in f.cache:
-                f.cache['icp'] = icp_cloud(f.points, voxel)
         T_icp, ok = icp_refine(src.cache['icp'], tgt.cache['icp'], T, ref)
         return (T_icp, 'icp') if ok else (T, 'icp rejected')
 

@@ -10,14 +10,16 @@ from .geometry import pose_errors
 _TYPES = {'gicp': 'GICP', 'plane_icp': 'PLANE_ICP', 'icp': 'ICP'}
 
 
-def icp_cloud(xyz: np.ndarray, voxel_size: float, num_threads: int = 2):
-    """small_gicp cloud (normals + covariances) and its KD-tree; cache it with the features so
-    a scan that is the next pair's target is prepared once."""
+def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int = 2):
+    """(small_gicp PointCloud with normals + covariances, its KdTree) of an already
+    downsampled cloud; features.compute_features builds it once per scan."""
     import small_gicp
 
-    return small_gicp.preprocess_points(np.ascontiguousarray(xyz, dtype=np.float64),
-                                        downsampling_resolution=voxel_size,
-                                        num_threads=num_threads)
+    cloud = small_gicp.PointCloud(np.ascontiguousarray(xyz, dtype=np.float64))
+    tree = small_gicp.KdTree(cloud, num_threads=num_threads)
+    small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=num_neighbors,
+                                            num_threads=num_threads)
+    return cloud, tree
 
 
 def icp_refine(src_cloud, tgt_cloud, T_init: np.ndarray, config: RefineConfig,

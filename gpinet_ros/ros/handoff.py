@@ -64,6 +64,7 @@ class StampPairer:
         self._latched: tuple[int, Any] | None = None
         self.unpaired = 0
         self.stale = 0
+        self.gap_ns: int | None = None   # last add(): stamp gap to the nearest partner, if any
 
     def reset(self) -> None:
         for b in self._buffers:
@@ -80,6 +81,7 @@ class StampPairer:
 
         Raises ValueError (the reason) for a stale or duplicate stamp.
         """
+        self.gap_ns = None
         latched_map = self.latch_target and side == self.TARGET   # a re-sent map is fine
         if stamp_ns <= self._last[side] and not latched_map:
             self.stale += 1
@@ -98,6 +100,7 @@ class StampPairer:
             return item, self._latched[1]
         other = self._buffers[1 - side]
         best = min(other, key=lambda e: abs(e[0] - stamp_ns), default=None)
+        self.gap_ns = None if best is None else abs(best[0] - stamp_ns)
         if best is None or abs(best[0] - stamp_ns) > self.slop_ns:
             self._push(side, stamp_ns, item)
             return None

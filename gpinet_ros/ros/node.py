@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import sys
 import threading
 import time
+import traceback
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -72,8 +73,9 @@ class GPINetNode(Node):
         self._generation = 0
         self._stats: dict[str, Any] = {
             'received': 0, 'processed': 0, 'published': 0, 'failed': 0, 'skipped': 0,
-            'errors': 0, 'stale': 0}
+            'errors': 0, 'stale': 0, 'nonfinite_dropped': 0}
         self._last: dict[str, Any] = {'level': 'ok', 'message': 'waiting for input'}
+        self._notes: dict[str, str] = {}   # standing remarks on /diagnostics (frames, drops)
         self._warned_frames: set[tuple[str, str]] = set()
         self._tgt_cache: tuple[Any, Any] | None = None      # (target msg, its CloudFeatures)
         self._odom_last_stamp = -1
@@ -130,18 +132,27 @@ class GPINetNode(Node):
     # --- callbacks (executor thread): O(1), never block ------------------------------------------
     def _on_pair_input(self, side: int, msg: PointCloud2) -> None:
         now = time.monotonic()
+        stamp = stamp_to_ns(msg.header.stamp)
+        which = 'source' if side == StampPairer.SOURCE else 'target'
         with self._lock:
             self._stats['received'] += 1
             try:
-                pair = self._pairer.add(side, stamp_to_ns(msg.header.stamp), msg)
+                pair = self._pairer.add(side, stamp, msg)
             except ValueError as exc:
                 self._stats['stale'] += 1
-                which = 'source' if side == StampPairer.SOURCE else 'target'
+                self._notes['last_dropped_input'] = f'{which} cloud dropped: {exc}'
                 self.get_logger().warning(f'{which} cloud dropped: {exc}',
                                           throttle_duration_sec=2.0)
                 return
             if pair is not None:
                 self._slot.put(_Job('pair', self._generation, pair, now))
+            elif self._pairer.gap_ns is not None and not self._pairer.latch_target:
+                # the other side has clouds, none close enough: clock or stamp trouble upstream
+                slop, gap = self._pairer.slop_ns * 1e-9, self._pairer.gap_ns * 1e-9
+                text = (f'{which} cloud at {stamp * 1e-9:.9f} s has no partner within sync.slop '
+                        f'{slop:g} s (nearest {gap:.3f} s away): buffered, not registered')
+                self._notes['last_unpaired_input'] = text
+                self.get_logger().warning(text, throttle_duration_sec=2.0)
 
     def _on_scan(self, msg: PointCloud2) -> None:
         now = time.monotonic()
@@ -151,9 +162,10 @@ class GPINetNode(Node):
             if stamp <= self._odom_last_stamp:
                 self._stats['stale'] += 1
                 kind = 'duplicate' if stamp == self._odom_last_stamp else 'out-of-order'
-                self.get_logger().warning(f'scan dropped: {kind} stamp {stamp * 1e-9:.9f} s '
-                                          '(call reset after a time jump)',
-                                          throttle_duration_sec=2.0)
+                text = (f'scan dropped: {kind} stamp {stamp * 1e-9:.9f} s (call reset after a '
+                        'time jump)')
+                self._notes['last_dropped_input'] = text
+                self.get_logger().warning(text, throttle_duration_sec=2.0)
                 return
             self._odom_last_stamp = stamp
             self._slot.put(_Job('odometry', self._generation, (msg,), now))
@@ -215,8 +227,9 @@ class GPINetNode(Node):
                     break
                 self._count('errors')
                 self.get_logger().error(
-                    f'worker exception on {job.kind} job ({self._describe(job)}): '
-                    f'{type(exc).__name__}: {exc}', throttle_duration_sec=1.0)
+                    f'worker exception on {job.kind} job ({self._describe(job)}) at '
+                    f'{_where(exc)}: {type(exc).__name__}: {exc}; node keeps serving',
+                    throttle_duration_sec=1.0)
                 self._report('error', f'internal error: {type(exc).__name__}: {exc}',
                              log=False)
 
@@ -298,10 +311,15 @@ class GPINetNode(Node):
     # --- worker helpers --------------------------------------------------------------------------
     def _convert(self, msg: PointCloud2, what: str, limit: int) -> np.ndarray:
         try:
-            return cloud_to_xyz(msg, max_points=limit)
+            xyz = cloud_to_xyz(msg, max_points=limit)
         except ValueError as exc:
             frame = msg.header.frame_id or 'no frame'
             raise ValueError(f'{what} cloud ({frame}): {exc}') from None
+        dropped = int(msg.width) * int(msg.height) - len(xyz)
+        if dropped:                                     # NaN holes, Inf: dropped, counted
+            with self._lock:
+                self._stats['nonfinite_dropped'] += dropped
+        return xyz
 
     def _features(self, xyz: np.ndarray, what: str) -> Any:
         try:
@@ -330,12 +348,16 @@ class GPINetNode(Node):
 
     def _note_frames(self, src_frame: str, tgt_frame: str) -> None:
         key = (src_frame, tgt_frame)
-        if src_frame != tgt_frame and key not in self._warned_frames:
-            self._warned_frames.add(key)
-            self.get_logger().warning(
-                f'source frame {src_frame!r} and target frame {tgt_frame!r} differ and no TF '
+        if src_frame == tgt_frame:
+            self._notes.pop('frames', None)
+            return
+        text = (f'source frame {src_frame!r} and target frame {tgt_frame!r} differ and no TF '
                 'lookup is done: registering the clouds as given; transform maps '
                 f'{src_frame!r} into {tgt_frame!r}')
+        self._notes['frames'] = text
+        if key not in self._warned_frames:              # once per frame pair
+            self._warned_frames.add(key)
+            self.get_logger().warning(text)
 
     def _describe(self, job: _Job) -> str:
         parts = []
@@ -371,6 +393,7 @@ class GPINetNode(Node):
             values = dict(self._stats, dropped=self._slot.dropped, pending=self._slot.pending)
             if self._cfg.mode == 'pair':
                 values['unpaired'] = self._pairer.unpaired
+            values.update(self._notes)
             last = dict(self._last)
         level, message = last.pop('level'), last.pop('message')
         if self._fallback:
@@ -394,6 +417,15 @@ class GPINetNode(Node):
     def config_snapshot(self) -> dict[str, Any]:
         """Flat view of both configs (for tests and introspection)."""
         return {**flatten(self._cfg), **flatten(self._core)}
+
+
+def _where(exc: BaseException) -> str:
+    """'file:line in function' of the innermost frame of an exception (log context)."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return 'unknown location'
+    f = frames[-1]
+    return f'{f.filename.rsplit("/", 1)[-1]}:{f.lineno} in {f.name}'
 
 
 def main(args: list[str] | None = None) -> int:

@@ -22,24 +22,6 @@ from gpinet_ros.core.config import flatten, GPINetConfig, profile_config, PROFIL
 from gpinet_ros.core.config import with_overrides
 from gpinet_ros.ros.node_config import NodeConfig
 
-# Ranges of core fields: the core's validate() holds the exact rules (open bounds, cross-field
-# checks); these bounds let ROS tools show and enforce a sane interval.
-CORE_RANGES: dict[str, tuple[float, float]] = {
-    'preprocess.voxel_size': (0.001, 10.0), 'preprocess.min_range': (0.0, 1000.0),
-    'preprocess.max_range': (0.0, 1000.0), 'preprocess.min_points': (3, 1_000_000),
-    'preprocess.max_points': (10, 100_000_000),
-    'features.normal_radius': (0.001, 100.0), 'features.normal_max_nn': (3, 1000),
-    'features.fpfh_radius': (0.001, 100.0), 'features.fpfh_max_nn': (3, 1000),
-    'features.num_keypoints': (10, 100_000),
-    'nsm.inlier_threshold': (0.001, 100.0), 'nsm.sigma_d': (0.001, 100.0),
-    'nsm.seed_ratio': (0.001, 1.0), 'nsm.max_seeds': (1, 10_000), 'nsm.k1': (3, 1000),
-    'nsm.k2': (3, 1000), 'nsm.power_iterations': (1, 1000), 'nsm.refine_iterations': (0, 1000),
-    'estimator.num_threads': (0, 256),
-    'refine.max_correspondence_distance': (0.001, 100.0), 'refine.max_iterations': (1, 1000),
-    'refine.max_correction_deg': (0.0, 180.0), 'refine.max_correction_m': (0.0, 1000.0),
-    'acceptance.min_inliers': (3, 1_000_000), 'acceptance.min_inlier_ratio': (0.0, 1.0),
-    'acceptance.min_agreement': (0.0, 1.0), 'odometry.prior_min_fitness': (0.0, 1.0),
-}
 # Core parameters that need a new model or device: fixed after start.
 CORE_READ_ONLY_SECTIONS = ('estimator',)
 CORE_READ_ONLY = ('profile',)
@@ -82,9 +64,8 @@ def specs(config: Any, core: bool, prefix: str = '') -> list[ParamSpec]:
         if core:
             section = name.split('.')[0]
             read_only = section in CORE_READ_ONLY_SECTIONS or name in CORE_READ_ONLY
-            value_range = meta.get('range', CORE_RANGES.get(name))
-            description = meta.get('description',
-                                   f'{section} setting (see gpinet_ros.core.config)')
+            value_range = meta.get('range')
+            description = meta.get('description', '')
         else:
             read_only, value_range = bool(meta.get('read_only')), meta.get('range')
             description = meta.get('description', '')

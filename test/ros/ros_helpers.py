@@ -81,3 +81,20 @@ def ros_context():
         rclpy.init()
     yield rclpy
     rclpy.try_shutdown()
+
+
+def record_row(group: str, case: str, expected: str, observed: str) -> None:
+    """Append one row of the bad-input matrix to $GPINET_BAD_INPUT_ROWS (JSON lines), if set.
+
+    benchmarks/bad_input_table.py sets it, runs the tests and renders doc/bad_input.md from the
+    rows, so the table always shows what a run actually observed. A no-op otherwise.
+    """
+    import json
+
+    path = os.environ.get('GPINET_BAD_INPUT_ROWS')
+    if not path:
+        return
+    row = {'group': group, 'case': case, 'expected': expected,
+           'observed': ' '.join(str(observed).split())}
+    with open(path, 'a') as f:
+        f.write(json.dumps(row) + '\n')
