@@ -59,8 +59,8 @@ gpinet_register:
       max_correction_deg: 10.0
       max_correction_m: 2.0
     acceptance:
-      min_inliers: 12
-      min_inlier_ratio: 0.02
+      min_inliers: 20
+      min_inlier_ratio: 0.01
       min_agreement: 0.0
       min_constraint: 0.05
     odometry:

@@ -196,6 +196,8 @@ def profile_config(profile: str) -> GPINetConfig:
                                    num_keypoints=1500),
             nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6, max_seeds=100),
             refine=RefineConfig(max_correspondence_distance=1.0, max_correction_m=2.0),
+            # Sparse LiDAR FPFH gives 2-3% inliers on real scans: gate on the count instead.
+            acceptance=AcceptanceConfig(min_inliers=20, min_inlier_ratio=0.01),
         )
     raise ValueError(f'unknown profile {profile!r}: choose one of {PROFILES} or a YAML file')
 

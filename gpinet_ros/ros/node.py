@@ -76,6 +76,7 @@ class GPINetNode(Node):
             'errors': 0, 'stale': 0, 'nonfinite_dropped': 0}
         self._last: dict[str, Any] = {'level': 'ok', 'message': 'waiting for input'}
         self._notes: dict[str, str] = {}   # standing remarks on /diagnostics (frames, drops)
+        self._job_stamp = 0                 # source (or scan) stamp of the job last reported
         self._warned_frames: set[tuple[str, str]] = set()
         self._tgt_cache: tuple[Any, Any] | None = None      # (target msg, its CloudFeatures)
         self._odom_last_stamp = -1
@@ -210,6 +211,7 @@ class GPINetNode(Node):
             job = self._slot.take(timeout=0.1)
             if job is None:
                 continue
+            self._job_stamp = stamp_to_ns(job.msgs[0].header.stamp)   # named in each report
             try:
                 self._apply_pending_core()
                 if job.generation != seen_generation:
@@ -374,7 +376,7 @@ class GPINetNode(Node):
     def _report(self, level: str, message: str, result: Any = None, convert_ms: float = 0.0,
                 latency_ms: float | None = None, log: bool = True) -> None:
         """Record the latest outcome, log it (warnings throttled) and publish /diagnostics."""
-        last: dict[str, Any] = {'level': level, 'message': message}
+        last: dict[str, Any] = {'level': level, 'message': message, 'stamp_ns': self._job_stamp}
         if result is not None:
             last.update(result.confidence())
             last['num_correspondences'] = result.num_correspondences

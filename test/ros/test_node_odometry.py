@@ -10,8 +10,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import (diagnostics_values, Probe, REPO, reliable_qos,  # noqa: E402
-                         RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
+from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
+                         reliable_qos, RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 INSTALLED = REPO / 'install' / 'gpinet_ros' / 'lib' / 'gpinet_ros' / 'register_node'
@@ -92,11 +92,12 @@ def test_odometry_messages_reset_and_stale_stamps(ros_context, kitti_scans, tmp_
     assert code == 0, (tmp_path / 'node.log').read_text()[-3000:]
 
 
-@pytest.mark.parametrize('args, expect', [
-    (['-p', 'profile:=underwater'], 'profile'),
-    (['-p', 'nsm.inlier_threshold:=-1.0'], 'nsm.inlier_threshold'),
+@pytest.mark.parametrize('label, args, expect', [
+    ('unknown profile', ['-p', 'profile:=underwater'], 'profile'),
+    ('out of range', ['-p', 'nsm.inlier_threshold:=-1.0'], 'nsm.inlier_threshold'),
+    ('wrong type: string for an integer', ['-p', 'nsm.k1:=abc'], 'nsm.k1'),
 ])
-def test_bad_parameters_refuse_to_start_with_one_line(tmp_path, args, expect):
+def test_bad_parameters_refuse_to_start_with_one_line(tmp_path, label, args, expect):
     from gpinet_ros.ros.process import node_command
 
     cmd = node_command(REPO / 'config' / 'indoor.yaml') + args
@@ -105,14 +106,26 @@ def test_bad_parameters_refuse_to_start_with_one_line(tmp_path, args, expect):
     assert out.returncode == 1
     lines = [x for x in (out.stdout + out.stderr).splitlines() if 'cannot start' in x]
     assert len(lines) == 1 and expect in lines[0], out.stdout + out.stderr
+    assert 'Traceback' not in out.stdout + out.stderr
+    record_row('parameters', f'startup, {label}: {args[1]}', 'refuses to start: one line, exit 1',
+               f'exit 1: {lines[0].split("]: ", 1)[-1]}')
 
 
-def test_missing_params_file_fails_cleanly(tmp_path):
+@pytest.mark.parametrize('label', ['missing', 'malformed YAML', 'a directory'])
+def test_unreadable_params_file_fails_cleanly(tmp_path, label):
+    path = {'missing': tmp_path / 'nope.yaml', 'malformed YAML': tmp_path / 'bad.yaml',
+            'a directory': tmp_path}[label]
+    if label == 'malformed YAML':
+        path.write_text('gpinet_register: {ros__parameters: [\n')
     cmd = [sys.executable, '-m', 'gpinet_ros.ros.node', '--ros-args', '--params-file',
-           str(tmp_path / 'nope.yaml')]
+           str(path)]
     out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert out.returncode == 1 and 'Traceback' not in out.stderr, out.stderr
+    lines = [x for x in out.stderr.splitlines() if 'cannot initialise ROS' in x]
+    assert len(lines) == 1, out.stderr
+    record_row('parameters', f'params file {label}', 'refuses to start: one clear line, exit 1',
+               'exit 1: ' + lines[0].replace(str(tmp_path), '<tmp>').split(', at ')[0])
 
 
 @pytest.mark.skipif(not INSTALLED.exists(), reason='no colcon install (run colcon build)')

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import (diagnostics_values, Probe, REPO, reliable_qos,  # noqa: E402
-                         RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
+from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
+                         reliable_qos, RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -159,10 +159,15 @@ def test_parameter_update_takes_effect_and_bad_values_are_rejected(pair_node, cl
         return pair_node.call(client, req).results
 
     # rejected, each with a reason: out of range, cross-field rule, read-only, wrong type
-    for bad in ({'nsm__inlier_threshold': -1.0}, {'nsm__k2': 999}, {'mode': 'odometry'},
-                {'nsm__inlier_threshold': 1}):
+    for label, bad in (('out of range', {'nsm__inlier_threshold': -1.0}),
+                       ('cross-field rule (k2 > k1)', {'nsm__k2': 999}),
+                       ('read-only', {'mode': 'odometry'}),
+                       ('wrong type: integer for a double', {'nsm__inlier_threshold': 1})):
         (res,) = set_params(**bad)
         assert not res.successful and res.reason, bad
+        (name, value), = bad.items()
+        record_row('parameters', f'runtime update, {label}: {name.replace("__", ".")}={value!r}',
+                   'rejected with a reason, old value kept', f'rejected: {res.reason}')
     # accepted and in effect: an impossible inlier count makes the next pair fail (no output)
     (res,) = set_params(acceptance__min_inliers=100000)
     assert res.successful, res.reason
@@ -201,3 +206,7 @@ def test_bad_input_is_reported_and_node_keeps_serving(pair_node, clouds, case):
     assert 'source cloud' in values['message']
     assert _transform_at(pair_node, stamp) is None
     assert pair_node.proc.poll() is None
+    label = {'empty': 'empty cloud (0 points)', 'missing_z': "missing 'z' field",
+             'all_nan': 'all points NaN'}[case]
+    record_row('clouds', label, 'warning, nothing published',
+               values['message'].replace('pair input skipped: ', 'skipped: '))

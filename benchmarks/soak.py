@@ -1,0 +1,191 @@
+"""Soak test of register_node (a command, not a CI test): sustained 10 Hz pairs of big clouds.
+
+    python benchmarks/soak.py [--duration 600] [--rate 10] [--points 120000] [--warmup 60]
+
+Starts the node (pair mode, config/outdoor.yaml) as its own process, publishes the bundled KITTI
+scans resampled to ``--points`` points on both inputs (source = scan i, target = scan i-1, same
+stamp) at ``--rate`` Hz for ``--duration`` seconds, and samples once a second the node's
+resident memory (psutil) and its pending / dropped counts (from /diagnostics). Prints the
+end-to-end latency percentiles (publish -> transform received), the node's own latency, the drop
+count and RSS after warm-up vs at the end. Exit code 0 when RSS stays within 10% of its
+post-warm-up value and the pending queue never exceeds one job; 1 otherwise.
+Needs the ROS environment (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, AMENT_PREFIX_PATH, a
+ROS_DOMAIN_ID of its own).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def _scans(points: int, seed: int = 0) -> list[np.ndarray]:
+    from gpinet_ros.core.io import read_points
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for path in sorted((REPO / 'data' / 'kitti_clip' / 'velodyne').glob('*.bin')):
+        xyz = read_points(path)
+        idx = rng.choice(len(xyz), points, replace=len(xyz) < points)
+        out.append(xyz[idx])
+    return out
+
+
+def _percentiles(values: list[float]) -> str:
+    if not values:
+        return 'n/a'
+    p = np.percentile(values, [50, 90, 99])
+    return f'p50 {p[0]:.0f} ms, p90 {p[1]:.0f} ms, p99 {p[2]:.0f} ms, max {max(values):.0f} ms'
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--duration', type=float, default=600.0, help='seconds of publishing')
+    ap.add_argument('--rate', type=float, default=10.0, help='pairs per second')
+    ap.add_argument('--points', type=int, default=120_000, help='points per cloud')
+    ap.add_argument('--warmup', type=float, default=60.0,
+                    help='seconds before the RSS baseline is taken')
+    ap.add_argument('--params', default=str(REPO / 'config' / 'outdoor.yaml'))
+    ap.add_argument('--log', default='', help='node log file (default: a temporary file)')
+    ap.add_argument('--json', default='', help='write the figures to this JSON file')
+    args = ap.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('AMENT_PREFIX_PATH', os.environ.get('VIRTUAL_ENV', ''))
+    os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+
+    import psutil
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TransformStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+
+    from gpinet_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz_to_cloud
+    from gpinet_ros.ros.process import node_command, start_node, stop_node
+
+    scans = _scans(args.points)
+    clouds = [xyz_to_cloud(s, 'velodyne') for s in scans]
+    log = args.log or f'/tmp/gpinet_soak_{os.getpid()}.log'
+    proc = start_node(node_command(args.params, {'qos.reliable': True,
+                                                 'markers.enabled': False}), log_path=log)
+    rclpy.init()
+    probe = rclpy.create_node('gpinet_soak')
+    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    src_pub = probe.create_publisher(PointCloud2, 'source_points', qos)
+    tgt_pub = probe.create_publisher(PointCloud2, 'target_points', qos)
+    sent: dict[int, float] = {}
+    latencies: list[float] = []
+    diag: dict[str, str] = {}
+    node_latency: list[float] = []
+
+    def on_transform(msg):
+        t = sent.get(stamp_to_ns(msg.header.stamp))
+        if t is not None:
+            latencies.append(1e3 * (time.monotonic() - t))
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name.startswith('gpinet_register'):
+                values = {kv.key: kv.value for kv in s.values}
+                if 'latency_ms' in values and values.get('stamp_ns') != diag.get('stamp_ns'):
+                    node_latency.append(float(values['latency_ms']))
+                diag.clear()
+                diag.update(values, message=s.message)
+
+    probe.create_subscription(TransformStamped, 'transform', on_transform, 10)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    ps = psutil.Process(proc.pid)
+    samples: list[tuple[float, float, int, int]] = []     # (t, rss MiB, pending, dropped)
+    code = 1
+    try:
+        deadline = time.monotonic() + 120
+        while not (src_pub.get_subscription_count() and tgt_pub.get_subscription_count()):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                print(f'node did not come up; see {log}', file=sys.stderr)
+                return 1
+            rclpy.spin_once(probe, timeout_sec=0.1)
+        print(f'node up (pid {proc.pid}); publishing {args.points}-point pairs at '
+              f'{args.rate:g} Hz for {args.duration:g} s', flush=True)
+        t0 = time.monotonic()
+        period, i, next_pub, next_sample = 1.0 / args.rate, 0, t0, t0
+        while time.monotonic() - t0 < args.duration:
+            now = time.monotonic()
+            if now >= next_pub:
+                i += 1
+                stamp = ns_to_stamp(int(1e9 * 1000 + i * period * 1e9))
+                src, tgt = clouds[i % len(clouds)], clouds[(i - 1) % len(clouds)]
+                src.header.stamp = tgt.header.stamp = stamp
+                sent[stamp_to_ns(stamp)] = time.monotonic()
+                tgt_pub.publish(tgt)
+                src_pub.publish(src)
+                next_pub += period
+                if next_pub < now - 1.0:           # the publisher itself fell behind: skip
+                    next_pub = now
+            if now >= next_sample:
+                samples.append((now - t0, ps.memory_info().rss / 2 ** 20,
+                                int(diag.get('pending', 0)), int(diag.get('dropped', 0))))
+                next_sample += 1.0
+                if int(now - t0) % 30 == 0:
+                    s = samples[-1]
+                    print(f'  t={s[0]:5.0f} s  rss {s[1]:7.1f} MiB  published '
+                          f'{len(latencies)}  dropped {s[3]}  pending {s[2]}', flush=True)
+            if proc.poll() is not None:
+                print(f'node died (exit {proc.returncode}); see {log}', file=sys.stderr)
+                return 1
+            rclpy.spin_once(probe, timeout_sec=max(0.0, min(next_pub, next_sample)
+                                                   - time.monotonic()))
+        drain = time.monotonic() + 5.0               # results of the last pairs
+        while time.monotonic() < drain:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+        samples.append((time.monotonic() - t0, ps.memory_info().rss / 2 ** 20,
+                        int(diag.get('pending', 0)), int(diag.get('dropped', 0))))
+        warm = [s for s in samples if s[0] >= min(args.warmup, args.duration / 2)]
+        rss_warm, rss_end = warm[0][1], samples[-1][1]
+        growth = 100.0 * (rss_end - rss_warm) / rss_warm
+        max_pending = max(s[2] for s in samples)
+        figures = {
+            'duration_s': args.duration, 'rate_hz': args.rate, 'points': args.points,
+            'pairs_sent': i, 'received_clouds': int(diag.get('received', 0)),
+            'processed': int(diag.get('processed', 0)), 'published': len(latencies),
+            'failed': int(diag.get('failed', 0)), 'errors': int(diag.get('errors', 0)),
+            'dropped': int(diag.get('dropped', 0)), 'unpaired': int(diag.get('unpaired', 0)),
+            'max_pending': max_pending, 'rss_after_warmup_mib': round(rss_warm, 1),
+            'rss_end_mib': round(rss_end, 1), 'rss_max_mib': round(max(s[1] for s in samples), 1),
+            'rss_growth_pct': round(growth, 2),
+            'latency_e2e_ms': {k: round(float(np.percentile(latencies, q)), 1) for k, q in
+                               (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))}
+            if latencies else {},
+            'latency_node_ms_p50': round(float(np.median(node_latency)), 1)
+            if node_latency else None,
+        }
+        print(f'pairs sent {i}, clouds received {figures["received_clouds"]}, processed '
+              f'{figures["processed"]}, published {figures["published"]}, dropped (newest '
+              f'wins) {figures["dropped"]}, failed {figures["failed"]}, errors '
+              f'{figures["errors"]}, max pending {max_pending}')
+        print(f'end-to-end latency: {_percentiles(latencies)}')
+        print(f'RSS after {min(args.warmup, args.duration / 2):.0f} s warm-up {rss_warm:.1f} '
+              f'MiB, at the end {rss_end:.1f} MiB ({growth:+.1f}%), max '
+              f'{figures["rss_max_mib"]} MiB')
+        ok = abs(growth) <= 10.0 and max_pending <= 1 and figures['published'] > 0
+        print('PASS' if ok else 'FAIL', '(RSS flat within 10%, pending <= 1, results published)')
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=2) + '\n')
+        code = 0 if ok else 1
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown()
+        stop_node(proc)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
