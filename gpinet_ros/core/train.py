@@ -182,6 +182,13 @@ def _load_dataset_state(dataset: Any, state: dict | None) -> None:
             return
 
 
+def _signature(val_set: Any) -> str:
+    """Size and a checksum of the first sample: tells a changed validation set apart."""
+    if not val_set:
+        return 'none'
+    return f'{len(val_set)}:{float(torch.as_tensor(val_set[0]["corr"]).double().sum()):.6g}'
+
+
 def _set_epoch(dataset: Any, epoch: int) -> None:
     """Datasets with per-epoch augmentation expose set_epoch (also through a Subset)."""
     for ds in (dataset, getattr(dataset, 'dataset', None)):
@@ -229,6 +236,7 @@ class _State:
     best_epoch: int = -1
     best_metrics: dict | None = None
     history: list | None = None
+    val_signature: str = ''
 
 
 class Trainer:
@@ -249,7 +257,7 @@ class Trainer:
         if len(self.train_set) < cfg.batch_size:
             raise ValueError(f'training set has {len(self.train_set)} samples, fewer than one '
                              f'batch ({cfg.batch_size})')
-        self.state = _State(history=[])
+        self.state = _State(history=[], val_signature=_signature(self.val_set))
         self.best_state: dict | None = None
         self.stop_requested = False                  # set by request_stop (signal handlers)
         self._handler = _file_logger(self.out / 'train.log')
@@ -300,6 +308,13 @@ class Trainer:
         self.opt.load_state_dict(ck['optimizer'])
         self.state = _State(**ck['state'])
         self.best_state = ck['best_state']
+        signature = _signature(self.val_set)
+        if self.state.val_signature != signature:   # other val data: old figures don't compare
+            log.info('validation set changed (%s -> %s): best model selection restarts',
+                     self.state.val_signature, signature)
+            self.state.best_score, self.state.best_epoch = -math.inf, -1
+            self.state.best_metrics, self.best_state = None, None
+            self.state.val_signature = signature
         _set_rng_state(ck['rng'])
         _load_dataset_state(self.train_set, ck.get('dataset'))
         log.info('resumed from %s at epoch %d step %d', path, self.state.epoch,

@@ -48,7 +48,7 @@ def node(ros_context, tmp_path_factory):
     probe.tgt = probe.node.create_publisher(PointCloud2, 'target_points', qos)
     probe.transforms = probe.collect(TransformStamped, 'transform')
     probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
-    probe.proc, probe.log, probe.stamp = proc, log, 5000 * 10 ** 9
+    probe.proc, probe.log, probe.stamp, probe.tmp = proc, log, 5000 * 10 ** 9, tmp
     try:
         probe.spin_until(lambda: proc.poll() is not None or (
             probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
@@ -135,10 +135,11 @@ def test_fallback_weights_and_int_for_double_at_startup(node):
     assert values['level'] == b'\x01'                         # WARN for as long as it lasts
     log = node.log.read_text()
     assert 'truncated or corrupt weights file' in log
-    record_row('faults', 'corrupt weights, estimator.fallback_to_nsm true',
+    reason = values['message'].split('[', 1)[1].rstrip(']').replace(f'{node.tmp}/', '')
+    record_row('faults', 'corrupt weights file, estimator.fallback_to_nsm true',
                'starts network-free, says so on /diagnostics',
-               f'started; /diagnostics WARN, estimator={values["estimator"]}: '
-               f'"{values["message"].split("[", 1)[1].rstrip("]")[:110]}..."')
+               f'started; /diagnostics WARN, estimator={values["estimator"]}, every status '
+               f'ends with [{reason}]')
     cast = [x for x in log.splitlines() if 'markers.line_width' in x]
     assert cast and 'cast to float' in cast[0]
     record_row('parameters', 'wrong type: integer 1 for a double (startup)',
