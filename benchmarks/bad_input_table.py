@@ -39,6 +39,22 @@ def _cell(text: str) -> str:
     return text.replace('|', '\\|').replace('\n', ' ')
 
 
+def _thresholds() -> str:
+    """The documented success rule, read from the indoor profile (never stale)."""
+    sys.path.insert(0, str(REPO))
+    from gpinet_ros.core.config import profile_config
+
+    cfg = profile_config('indoor')
+    acc = cfg.acceptance
+    return (f'Success threshold (indoor profile, `acceptance.*`): at least {acc.min_inliers} '
+            f'inliers within `nsm.inlier_threshold` = {cfg.nsm.inlier_threshold} m, inlier ratio '
+            f'>= {acc.min_inlier_ratio}, hypothesis agreement >= {acc.min_agreement} and a '
+            f'geometric constraint score >= {acc.min_constraint} (below: plane, line or '
+            'corridor); a result below any of them is reported on /diagnostics with its '
+            'confidence (num_inliers, inlier_ratio, agreement, constraint) and nothing is '
+            'published.')
+
+
 def render(rows: list[dict], outcome: str, seconds: float) -> str:
     lines = [
         '# Bad input, faults and parameters: observed behaviour of register_node',
@@ -52,10 +68,7 @@ def render(rows: list[dict], outcome: str, seconds: float) -> str:
         'nothing was published for it and that the node kept serving (a good pair registers '
         'after all of them).',
         '',
-        'Success threshold (indoor profile, `acceptance.*`): at least 12 inliers within '
-        '`nsm.inlier_threshold`, inlier ratio >= 0.02, hypothesis agreement >= 0.0 and a '
-        'geometric constraint score >= 0.05; a result below any of them is reported on '
-        '/diagnostics and nothing is published.',
+        _thresholds(),
         '',
     ]
     for key, title in GROUPS:

@@ -268,8 +268,7 @@ class Trainer:
         try:
             if resume:
                 self.load_checkpoint(self.out / 'checkpoint.pt')
-            else:
-                dump_config(self.out / 'config.yaml', self.model_cfg, self.cfg)
+            dump_config(self.out / 'config.yaml', self.model_cfg, self.cfg)  # the config used
             return self._run()
         finally:
             log.removeHandler(self._handler)

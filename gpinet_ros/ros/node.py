@@ -8,6 +8,11 @@ its context and the node keeps serving.
 Pair mode:     source_points + target_points -> transform, correspondences, aligned_points
 Odometry mode: points -> odometry (+ /tf odom -> base when tf2_msgs is importable)
 Both:          /diagnostics, reset (std_srvs/Trigger), validated runtime parameter updates
+
+/diagnostics values: counters (received, processed, published, failed, skipped, errors, stale,
+dropped, pending, unpaired, nonfinite_dropped), the latest outcome (message, stamp_ns of the
+input it is about, confidence, per-stage times, latency_ms) and standing notes (frames,
+last_dropped_input, last_unpaired_input). doc/bad_input.md lists what each bad input gives.
 """
 
 from __future__ import annotations

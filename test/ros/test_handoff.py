@@ -67,3 +67,11 @@ def test_latched_target():
     assert p.add(S, 6 * MS, 's2') == ('s2', 'map2')
     p.reset()
     assert p.latched is None
+
+
+def test_gap_to_nearest_partner_is_exposed():
+    """The node warns with this gap when a cloud has partners, none within the slop."""
+    p = StampPairer(50 * MS)
+    assert p.add(T, 2000 * MS, 't') is None and p.gap_ns is None      # nothing to pair with
+    assert p.add(S, 1000 * MS, 's') is None and p.gap_ns == 1000 * MS
+    assert p.add(S, 1990 * MS, 's2') == ('s2', 't') and p.gap_ns == 10 * MS

@@ -136,6 +136,7 @@ def test_fallback_weights_and_int_for_double_at_startup(node):
     log = node.log.read_text()
     assert 'truncated or corrupt weights file' in log
     reason = values['message'].split('[', 1)[1].rstrip(']').replace(f'{node.tmp}/', '')
+    reason = reason.split(': failed finding')[0] + ('...)' if 'failed finding' in reason else '')
     record_row('faults', 'corrupt weights file, estimator.fallback_to_nsm true',
                'starts network-free, says so on /diagnostics',
                f'started; /diagnostics WARN, estimator={values["estimator"]}, every status '
@@ -317,8 +318,9 @@ def test_stamps_beyond_slop_are_not_paired(node, pair):
     start = len(node.diags)
     stamp = _send(node, _cloud(src, ''), _cloud(tgt, ''), dt_ns=1_000_000_000)
     NEVER_PUBLISHED.append(stamp)
-    values = _wait_diag(node, start, lambda v: str(stamp // 10 ** 9) in v.get(
-        'last_unpaired_input', ''), 'unpaired warning', 20.0)
+    secs = (f'{stamp // 10 ** 9}.0', f'{stamp // 10 ** 9 + 1}.0')  # either may arrive last
+    values = _wait_diag(node, start, lambda v: any(f'at {x}' in v.get(
+        'last_unpaired_input', '') for x in secs), 'unpaired warning', 20.0)
     assert 'no partner within sync.slop' in values['last_unpaired_input']
     assert any('no partner within sync.slop' in x for x in node.log.read_text().splitlines())
     record_row('stamps', 'source and target 1.0 s apart (sync.slop 0.05 s)',

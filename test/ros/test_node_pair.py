@@ -201,8 +201,11 @@ def test_bad_input_is_reported_and_node_keeps_serving(pair_node, clouds, case):
         bad.fields = bad.fields[:2]
     start = len(pair_node.diags)
     stamp = _send_pair(pair_node, bad, tgt)
-    values = pair_node.spin_until(lambda: _diag_after(
-        pair_node, start, lambda v: 'skipped' in v['message']), RESULT_TIMEOUT, 'a warning')
+    values = pair_node.spin_until(lambda: _diag_after(      # the status of this very cloud
+        pair_node, start, lambda v: 'skipped' in v['message']
+        and v.get('stamp_ns') == str(stamp)), RESULT_TIMEOUT, 'a warning')
+    assert {'empty': 'only 0 finite', 'all_nan': 'only 0 finite',
+            'missing_z': "no 'z' field"}[case] in values['message']
     assert 'source cloud' in values['message']
     assert _transform_at(pair_node, stamp) is None
     assert pair_node.proc.poll() is None
