@@ -17,11 +17,12 @@ import torch
 from gpinet_ros.core.model import GPINet, ModelConfig
 
 VARIANTS = {
-    'paper C128 L12 (indoor)': ModelConfig(),
-    'fast C64 L4 (outdoor)': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,
+    'fast C64 L4 (shipped)': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,
                                          inlier_threshold=0.6),
     'fast C64 L6': ModelConfig(channels=64, num_layers=6, sigma_d=0.6, inlier_threshold=0.6),
-    'PG-Net C128 L12': ModelConfig(use_oi=False, use_gfa=False, use_dmg=False),
+    'paper C128 L12': ModelConfig(sigma_d=0.6, inlier_threshold=0.6),
+    'PG-Net C128 L12': ModelConfig(use_oi=False, use_gfa=False, use_dmg=False, sigma_d=0.6,
+                                   inlier_threshold=0.6),
 }
 
 
@@ -63,8 +64,11 @@ def main(argv: list[str] | None = None) -> None:
     for name in names:
         model = GPINet(VARIANTS[name]).eval()
         params = sum(p.numel() for p in model.parameters())
-        row = [time_model(model, synthetic_corr(n), args.repeats) for n in args.sizes]
-        print(f'{name:28s} {params:8d} ' + ' '.join(f'{t:9.1f}' for t in row), flush=True)
+        print(f'{name:28s} {params:8d} ', end='', flush=True)
+        for n in args.sizes:                       # cell by cell: slow rows show progress
+            print(f'{time_model(model, synthetic_corr(n), args.repeats):9.1f} ', end='',
+                  flush=True)
+        print(flush=True)
 
 
 if __name__ == '__main__':
