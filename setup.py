@@ -17,7 +17,8 @@ setup(
         ('share/' + package_name + '/data', glob('data/*.json') + glob('data/*.md')),
         ('share/' + package_name + '/data/kitti_clip', glob('data/kitti_clip/*.json')
          + glob('data/kitti_clip/LICENSE*')),
-        ('share/' + package_name + '/data/kitti_clip/velodyne', glob('data/kitti_clip/velodyne/*')),
+        ('share/' + package_name + '/data/kitti_clip/velodyne',
+         glob('data/kitti_clip/velodyne/*')),
         ('share/' + package_name + '/data/3dmatch_redkitchen', glob('data/3dmatch_redkitchen/*')),
     ],
     install_requires=['setuptools'],

@@ -241,6 +241,19 @@ def _coerce(name: str, value: Any, current: Any) -> Any:
     raise ValueError(f'{name}: expected {kind.__name__}, got {type(value).__name__} {value!r}')
 
 
+def dataclass_from_dict(cls: type, data: Mapping[str, Any], section: str) -> Any:
+    """A flat dataclass from a mapping, strictly: unknown keys and wrong types raise
+    ValueError (ints are accepted for floats); missing keys keep their defaults."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f'{section} config must be a mapping')
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f'unknown {section} config field(s): {", ".join(unknown)}')
+    return cls(**{name: _coerce(f'{section}.{name}', value, fields[name].default)
+                  for name, value in data.items()})
+
+
 def with_overrides(config: GPINetConfig, overrides: Mapping[str, Any]) -> GPINetConfig:
     """Return a copy with dotted fields replaced (types checked); unknown names raise."""
     known = flatten(config)

@@ -260,6 +260,16 @@ class CorrespondenceDataset(Dataset):
         self.epoch = int(epoch)
         self._draws.clear()
 
+    def state_dict(self) -> dict:
+        """What a resumed run needs to draw the same augmentations mid-epoch."""
+        return {'epoch': self.epoch, 'draws': dict(self._draws)}
+
+    def load_state_dict(self, state: dict) -> None:
+        # '_draws' is how checkpoints written before state_dict() existed stored it.
+        self.epoch = int(state.get('epoch', self.epoch))
+        draws = state.get('draws', state.get('_draws', {}))
+        self._draws = {int(k): int(v) for k, v in draws.items()}
+
     def pair(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Raw (corr (K, 6), labels (K,), T (4, 4)) of one cached pair."""
         lo, hi = self.data['offsets'][index], self.data['offsets'][index + 1]

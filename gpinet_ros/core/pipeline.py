@@ -177,7 +177,8 @@ class Registrator:
         return result
 
     # --- private steps ------------------------------------------------------------------------
-    def _icp(self, src: CloudFeatures, tgt: CloudFeatures, T: np.ndarray) -> tuple[np.ndarray, str]:
+    def _icp(self, src: CloudFeatures, tgt: CloudFeatures,
+             T: np.ndarray) -> tuple[np.ndarray, str]:
         ref = self.config.refine
         if ref.icp == 'none':
             return T, 'no icp'

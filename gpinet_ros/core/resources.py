@@ -12,9 +12,9 @@ PACKAGE = 'gpinet_ros'
 
 def _candidates() -> list[Path]:
     here = Path(__file__).resolve()
-    roots = [here.parents[2]]                                  # source tree: <repo>/gpinet_ros/core
+    roots = [here.parents[2]]                      # source tree: <repo>/gpinet_ros/core
     unresolved = Path(__file__).absolute()
-    if len(unresolved.parents) > 5:                            # <prefix>/lib/pythonX/site-packages/...
+    if len(unresolved.parents) > 5:                # <prefix>/lib/pythonX/site-packages/...
         roots.append(unresolved.parents[5] / 'share' / PACKAGE)
     roots.append(Path(sys.prefix) / 'share' / PACKAGE)
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):

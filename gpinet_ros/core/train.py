@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import yaml
 
+from .config import dataclass_from_dict
 from .losses import gpinet_loss
 from .model import GPINet, ModelConfig, model_config_for_profile, save_weights
 
@@ -100,24 +101,9 @@ def load_train_config(profile: str, path: str | Path | None = None,
     profile = sections['train'].get('profile', profile)
     model_cfg = ModelConfig.from_dict({**model_config_for_profile(profile).to_dict(),
                                        **sections['model']})
-    train_cfg = _dataclass_from_dict(TrainConfig, {'profile': profile, **sections['train']})
+    train_cfg = dataclass_from_dict(TrainConfig, {'profile': profile, **sections['train']},
+                                    'train')
     return model_cfg, train_cfg.validate()
-
-
-def _dataclass_from_dict(cls, data: Mapping[str, Any]):
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ValueError(f'unknown train config field(s): {", ".join(unknown)}')
-    values = {}
-    for name, value in data.items():
-        kind = type(fields[name].default)
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if type(value) is not kind:
-            raise ValueError(f'train.{name}: expected {kind.__name__}, got {value!r}')
-        values[name] = value
-    return cls(**values)
 
 
 def dump_config(path: Path, model_cfg: ModelConfig, train_cfg: TrainConfig) -> None:
@@ -165,8 +151,6 @@ def _dataset_state(dataset: Any) -> dict | None:
     for ds in _datasets_of(dataset):
         if hasattr(ds, 'state_dict'):
             return ds.state_dict()
-        if isinstance(getattr(ds, '_draws', None), dict):   # core.data's per-index draw count
-            return {'_draws': dict(ds._draws)}
     return None
 
 
@@ -176,9 +160,6 @@ def _load_dataset_state(dataset: Any, state: dict | None) -> None:
     for ds in _datasets_of(dataset):
         if hasattr(ds, 'load_state_dict'):
             ds.load_state_dict(state)
-            return
-        if '_draws' in state and isinstance(getattr(ds, '_draws', None), dict):
-            ds._draws = dict(state['_draws'])
             return
 
 

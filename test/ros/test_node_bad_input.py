@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
-                         reliable_qos, RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
+                         reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

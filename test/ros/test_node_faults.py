@@ -16,7 +16,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import record_row, REPO, ros_context  # noqa: E402,F401
+from ros_helpers import record_row, REPO  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -85,7 +85,7 @@ def test_unusable_weights_refuse_to_start_with_one_line(tmp_path):
 
 
 def test_worker_exception_is_logged_and_node_keeps_serving(ros_context, threedmatch_pair,
-                                                             capfd):
+                                                           capfd):
     from rclpy.parameter import Parameter
 
     from gpinet_ros.ros.conversions import ns_to_stamp, xyz_to_cloud

@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
-                         reliable_qos, RESULT_TIMEOUT, ros_context, START_TIMEOUT)  # noqa: F401
+                         reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -138,7 +138,7 @@ def test_callbacks_keep_running_while_registering(pair_node, clouds):
     last = pair_node.spin_until(lambda: _transform_at(pair_node, stamps[-1]), RESULT_TIMEOUT,
                                 'the newest pair')
     assert last is not None
-    values = pair_node.spin_until(lambda: _diag_after(
+    pair_node.spin_until(lambda: _diag_after(
         pair_node, start, lambda v: int(v['dropped']) >= 1), 10.0, 'dropped count')
     # not every pair was registered, but every cloud was received
     pair_node.spin_until(lambda: int(diagnostics_values(pair_node.diags[-1]).get(

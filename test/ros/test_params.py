@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import REPO, ros_context  # noqa: E402,F401
+from ros_helpers import REPO  # noqa: E402
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 

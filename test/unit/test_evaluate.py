@@ -131,8 +131,8 @@ def test_kitti_loader_uses_velodyne_frame_and_min_distance(tmp_path):
                                    + ' '.join(f'{v:.12e}' for v in Tr[:3].ravel()) + '\n')
     pairs = P.load_kitti(seq, min_distance=10)
     # from 0 the first frame > 10 m away is 3 (12 m); continue at 4 -> 7
-    assert [(p.tgt.name, p.src.name) for p in pairs] == [('000000.bin', '000003.bin'),
-                                                        ('000004.bin', '000007.bin')]
+    assert [(p.tgt.name, p.src.name) for p in pairs] == [
+        ('000000.bin', '000003.bin'), ('000004.bin', '000007.bin')]
     velo = [np.linalg.inv(Tr) @ C @ Tr for C in cams]
     np.testing.assert_allclose(pairs[0].T_src_to_tgt, np.linalg.inv(velo[0]) @ velo[3],
                                atol=1e-9)
@@ -173,8 +173,8 @@ def test_peer_registers_easy_synthetic_correspondences(name):
     est = method.run(corr, ctx)
     re, te = M.pose_errors(est.transform, T)
     assert re < 5 and te < 0.1, (name, re, te)
-    pred = est.inlier_mask if est.inlier_mask is not None else M.inlier_labels(corr, est.transform,
-                                                                              0.1)
+    pred = (est.inlier_mask if est.inlier_mask is not None
+            else M.inlier_labels(corr, est.transform, 0.1))
     assert M.inlier_scores(pred, gt)[2] > 0.5
     assert est.time_s > 0
 

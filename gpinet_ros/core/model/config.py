@@ -10,6 +10,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from ..config import dataclass_from_dict
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -70,23 +72,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> 'ModelConfig':
         """Strict: unknown or missing keys and wrong types raise ValueError."""
-        if not isinstance(data, Mapping):
-            raise ValueError('model config must be a mapping')
-        names = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise ValueError(f'unknown model config field(s): {", ".join(unknown)}')
-        values = {}
-        for name, f in names.items():
-            if name not in data:
-                continue
-            value, kind = data[name], type(f.default)
-            if kind is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if type(value) is not kind:
-                raise ValueError(f'model.{name}: expected {kind.__name__}, got {value!r}')
-            values[name] = value
-        return cls(**values).validate()
+        return dataclass_from_dict(cls, data, 'model').validate()
 
     def diff(self, other: 'ModelConfig') -> list[str]:
         """Names of the fields in which two configs differ."""

@@ -99,7 +99,7 @@ class GPINet(nn.Module):
 
     @torch.no_grad()
     def _pass1_residuals(self, src: Tensor, tgt: Tensor, logits1: Tensor, f1: Tensor,
-                          m_sc: Tensor) -> Tensor:
+                         m_sc: Tensor) -> Tensor:
         """Best pass-1 NSM hypothesis -> |R p_s + t - p_t| (B, N) in metres.
 
         Residuals are invariant to the per-half centring, so centred clouds are used.

@@ -153,7 +153,7 @@ def _clutter(mb: MeshBuilder, x, y, z, rng):
 
 
 def _wall_details(mb: MeshBuilder, room: Room, rng):
-    w, d, h = room.width, room.depth, room.height
+    w, d = room.width, room.depth
     lengths = (w, d, w, d)
     for wall in range(4):
         L = lengths[wall]

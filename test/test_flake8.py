@@ -1,0 +1,17 @@
+"""Style check with ament's settings (99 columns; see setup.cfg [flake8])."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.linter
+def test_flake8():
+    pytest.importorskip('flake8')
+    out = subprocess.run([sys.executable, '-m', 'flake8', 'gpinet_ros', 'test', 'benchmarks',
+                          'launch', 'setup.py'], cwd=REPO, capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
