@@ -9,12 +9,15 @@ median of `repeats` after one warm-up. Random weights: speed does not depend on 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import statistics
+import sys
 import time
 
 import torch
 
-from gpinet_ros.core.model import GPINet, ModelConfig
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from gpinet_ros.core.model import GPINet, ModelConfig  # noqa: E402
 
 VARIANTS = {
     'fast C64 L4 (shipped)': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,

@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--repeats', type=int, default=3, help='plays of the clip (reset between)')
     p.add_argument('--module', action='store_true', help='python -m node, not the colcon one')
     p.add_argument('--log', default='')
+    p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                   help='node parameter, e.g. --set estimator.method=gpinet')
     args = p.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     from gpinet_ros.core.io import read_points
@@ -88,11 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     scans = [read_points(f) for f in sorted((data / 'velodyne').glob('*.bin'))]
     ref = json.loads((data / 'reference_poses.json').read_text())['pairs']
     node_args = argparse.Namespace(module=args.module, timeout=120.0, period=0.1, log=args.log)
+    from gpinet_ros.core.config import parse_override
+
+    overrides = dict(parse_override(s) for s in args.set)
     runs, lats, code = run_node(node_args, [xyz_to_cloud(s, 'velodyne') for s in scans],
-                                share_path('config', 'odometry.yaml'), repeats=args.repeats)
+                                share_path('config', 'odometry.yaml'), repeats=args.repeats,
+                                overrides=overrides)
     node_times = [v for lat in lats for k, v in lat.items() if k > 0]
     node_errs = [_errors([r[i] for i in sorted(r)], ref) for r in runs if len(r) == len(scans)]
-    rows = [_row('register_node, e2e over DDS (gpinet_ros)', node_times,
+    method = overrides.get('estimator.method', 'nsm')
+    rows = [_row(f'register_node ({method}), e2e over DDS', node_times,
                  (max(e[0] for e in node_errs), max(e[1] for e in node_errs))
                  if node_errs else None)]
     for name, fn in (('KISS-ICP 1.3 (frame-to-map)', _kiss_icp),

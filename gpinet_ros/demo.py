@@ -48,9 +48,10 @@ def _icp_baseline(scans: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
     return out
 
 
-def run_node(args: argparse.Namespace, clouds: list, params: Path,
-             repeats: int = 1) -> tuple[list[dict], list[dict], int]:
-    """Play the clouds through the node ``repeats`` times (reset service in between).
+def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int = 1,
+             overrides: dict | None = None) -> tuple[list[dict], list[dict], int]:
+    """Play the clouds through the node ``repeats`` times (reset service in between);
+    ``overrides`` are extra ``-p name:=value`` parameters.
 
     Returns per repeat [{scan: pose}], [{scan: latency s}] and the node's exit code.
     """
@@ -65,7 +66,7 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path,
     from gpinet_ros.ros.process import installed_executable, node_command, start_node, stop_node
 
     exe = None if args.module else installed_executable()
-    cmd = node_command(params, {'qos.reliable': True}, executable=exe)
+    cmd = node_command(params, {'qos.reliable': True, **(overrides or {})}, executable=exe)
     print(f'node: {" ".join(cmd)}')
     proc = start_node(cmd, log_path=args.log or None)
     rclpy.init()

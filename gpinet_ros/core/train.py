@@ -61,6 +61,7 @@ class TrainConfig:
     seed: int = 0
     num_threads: int = 0                # torch intra-op threads; 0 = torch default
     augment: bool = True
+    device: str = 'auto'                # 'auto' = CUDA when available (paper-size runs), else CPU
 
     def validate(self) -> 'TrainConfig':
         checks = [(self.profile in ('indoor', 'outdoor'), 'profile', 'indoor or outdoor'),
@@ -231,7 +232,10 @@ class Trainer:
         if cfg.num_threads > 0:
             torch.set_num_threads(cfg.num_threads)
         _seed_everything(cfg.seed)
-        self.model = GPINet(model_cfg)
+        self.device = torch.device(
+            ('cuda' if torch.cuda.is_available() else 'cpu') if cfg.device == 'auto'
+            else cfg.device)
+        self.model = GPINet(model_cfg).to(self.device)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr,
                                     weight_decay=cfg.weight_decay)
         self.train_set, self.val_set = datasets if datasets is not None else build_datasets(cfg)
@@ -350,7 +354,8 @@ class Trainer:
         return batches[:self.cfg.max_steps_per_epoch or None]
 
     def _step(self, indices: list[int]) -> float:
-        batch = collate([self.train_set[i] for i in indices])
+        batch = {k: v.to(self.device) for k, v in
+                 collate([self.train_set[i] for i in indices]).items()}
         self.opt.zero_grad(set_to_none=True)
         if not bool(torch.isfinite(batch['corr']).all()):
             return self._skip('non-finite input')
@@ -479,7 +484,8 @@ def write_model_card(path: Path, model_cfg: ModelConfig, cfg: TrainConfig, s: _S
              f'- optimiser: Adam lr {cfg.lr} x{cfg.lr_decay}/epoch, weight decay '
              f'{cfg.weight_decay}, spectral weight {cfg.spectral_weight}, pass-1 BCE weight '
              f'{cfg.pass1_weight}, seed {cfg.seed}',
-             f'- time taken: {s.elapsed_s / 60:.1f} min (CPU, {torch.get_num_threads()} threads)',
+             f'- time taken: {s.elapsed_s / 60:.1f} min ({cfg.device}, '
+             f'{torch.get_num_threads()} threads)',
              '- selected epoch: ' + (f'{s.best_epoch} (highest validation RR, then F1)'
                                      if s.best_epoch > 0 else 'none (stopped before an epoch '
                                      'ended: last weights)'), '',
