@@ -16,6 +16,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
+from shapes import DEGENERATE  # noqa: E402
 from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
                          reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
 
@@ -327,26 +328,15 @@ def test_stamps_beyond_slop_are_not_paired(node, pair):
                'not paired, warning, nothing published', values['last_unpaired_input'])
 
 
-def _plane(rng):
-    return np.c_[rng.uniform(-2, 2, (8000, 2)), rng.normal(0, 0.003, 8000)]
+# Smaller than the unit tests' clouds: each one goes through DDS.
+SMALL = {'plane': dict(n=8000, half=2.0), 'line': dict(n=3000, half=3.0),
+         'corridor': dict(n=12000, half=4.0)}
 
 
-def _line(rng):
-    return np.c_[rng.uniform(-3, 3, 3000), rng.normal(0, 0.001, (3000, 2))]
-
-
-def _corridor(rng):
-    x = rng.uniform(-4, 4, 12000)
-    floor = np.c_[x[:4000], rng.uniform(-1, 1, 4000), np.zeros(4000)]
-    walls = [np.c_[x[i:i + 4000], np.full(4000, s), rng.uniform(0, 2.5, 4000)]
-             for i, s in ((4000, -1.0), (8000, 1.0))]
-    return np.r_[floor, *walls] + rng.normal(0, 0.003, (12000, 3))
-
-
-@pytest.mark.parametrize('make', [_plane, _line, _corridor], ids=['plane', 'line', 'corridor'])
-def test_degenerate_geometry_publishes_nothing(node, make):
+@pytest.mark.parametrize('shape', sorted(DEGENERATE))
+def test_degenerate_geometry_publishes_nothing(node, shape):
     rng = np.random.default_rng(7)
-    cloud = make(rng)
+    cloud = DEGENERATE[shape](rng, **SMALL[shape])
     start = len(node.diags)
     stamp = _send(node, _cloud(cloud + [0.3, 0.1, 0.0], 'cam'), _cloud(cloud, 'cam'))
     NEVER_PUBLISHED.append(stamp)
@@ -354,7 +344,7 @@ def test_degenerate_geometry_publishes_nothing(node, make):
                         'failure on /diagnostics', stamp=stamp)
     assert 'degenerate geometry' in values['message'] and values['level'] == b'\x01'
     _alive(node)
-    name = make.__name__.strip('_')
+    name = shape
     record_row('geometry', f'degenerate: a {name} shifted by (0.3, 0.1, 0) m',
                "nothing published, 'degenerate geometry' on /diagnostics",
                values['message'].split(' [')[0] + f' (constraint {values["constraint"]})')

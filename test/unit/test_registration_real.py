@@ -6,6 +6,7 @@ import pytest
 from gpinet_ros.core.config import profile_config
 from gpinet_ros.core.geometry import invert, make_transform, random_rotation, transform_points
 from gpinet_ros.core.pipeline import Registrator
+from shapes import DEGENERATE
 
 INDOOR = (15.0, 0.30)        # degrees, metres: the 3DMatch protocol
 OUTDOOR = (5.0, 0.60)        # the KITTI protocol
@@ -77,26 +78,10 @@ def test_per_stage_timings_reported(indoor, threedmatch_pair):
         assert t[stage] >= 0
 
 
-def _plane(rng):
-    return np.c_[rng.uniform(-5, 5, (20000, 2)), rng.normal(0, 0.005, 20000)]
-
-
-def _corridor(rng):
-    x = rng.uniform(-10, 10, 30000)
-    floor = np.c_[x[:10000], rng.uniform(-1, 1, 10000), np.zeros(10000)]
-    walls = [np.c_[x[i:i + 10000], np.full(10000, s), rng.uniform(0, 2.5, 10000)]
-             for i, s in ((10000, -1.0), (20000, 1.0))]
-    return np.r_[floor, *walls] + rng.normal(0, 0.003, (30000, 3))
-
-
-def _line(rng):
-    return np.c_[rng.uniform(-5, 5, 3000), rng.normal(0, 0.001, (3000, 2))]
-
-
-@pytest.mark.parametrize('make', [_plane, _corridor, _line])
-def test_degenerate_geometry_is_rejected_not_confident(indoor, make):
+@pytest.mark.parametrize('shape', sorted(DEGENERATE))
+def test_degenerate_geometry_is_rejected_not_confident(indoor, shape):
     rng = np.random.default_rng(7)
-    cloud = make(rng)
+    cloud = DEGENERATE[shape](rng)
     shifted = cloud + np.array([0.3, 0.1, 0.0])
     result = indoor.register(shifted, cloud)
     assert not result.success and 'degenerate' in result.message
