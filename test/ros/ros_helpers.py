@@ -98,3 +98,38 @@ def record_row(group: str, case: str, expected: str, observed: str) -> None:
            'observed': ' '.join(str(observed).split())}
     with open(path, 'a') as f:
         f.write(json.dumps(row) + '\n')
+
+
+def serve_pair_node(name: str, overrides: dict, log):
+    """Generator for a module fixture: the node in pair mode (indoor.yaml + overrides) as its
+    own process and a probe with source/target publishers and transform, correspondences,
+    aligned_points and /diagnostics collectors; yields the probe, then stops the node and
+    asserts exit code 0."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TransformStamped
+    from sensor_msgs.msg import PointCloud2
+    from visualization_msgs.msg import MarkerArray
+
+    from gpinet_ros.ros.process import node_command, start_node, stop_node
+
+    proc = start_node(node_command(REPO / 'config' / 'indoor.yaml',
+                                   {'qos.reliable': True, **overrides}), log_path=log)
+    probe = Probe(name)
+    qos = reliable_qos()
+    probe.src = probe.node.create_publisher(PointCloud2, 'source_points', qos)
+    probe.tgt = probe.node.create_publisher(PointCloud2, 'target_points', qos)
+    probe.transforms = probe.collect(TransformStamped, 'transform')
+    probe.markers = probe.collect(MarkerArray, 'correspondences')
+    probe.aligned = probe.collect(PointCloud2, 'aligned_points')
+    probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
+    probe.proc, probe.log = proc, log
+    try:
+        probe.spin_until(lambda: proc.poll() is not None or (
+            probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
+            and probe.node.count_publishers('transform')), START_TIMEOUT, 'node discovery')
+        assert proc.poll() is None, log.read_text()[-2000:]
+        yield probe
+    finally:
+        probe.node.destroy_node()
+        code = stop_node(proc)
+    assert code == 0, f'exit code {code}\n{log.read_text()[-3000:]}'

@@ -17,8 +17,8 @@ import pytest
 pytest.importorskip('rclpy')
 
 from shapes import DEGENERATE  # noqa: E402
-from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
-                         reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
+from ros_helpers import (diagnostics_values, record_row, RESULT_TIMEOUT,  # noqa: E402
+                         serve_pair_node)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -28,38 +28,17 @@ NEVER_PUBLISHED: list[int] = []  # stamps of bad inputs: checked once more at th
 
 @pytest.fixture(scope='module')
 def node(ros_context, tmp_path_factory):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import TransformStamped
-    from sensor_msgs.msg import PointCloud2
-
-    from gpinet_ros.ros.process import node_command, start_node, stop_node
-
+    # Started with a corrupt weights file and fallback on, plus an int for a double: three
+    # rows of the table come from its start-up alone.
     tmp = tmp_path_factory.mktemp('bad_input')
     corrupt = tmp / 'corrupt.pt'
     corrupt.write_bytes(b'PK\x03\x04 not really a zip archive' * 8)
-    log = tmp / 'node.log'
-    cmd = node_command(REPO / 'config' / 'indoor.yaml', {
-        'qos.reliable': True, 'markers.enabled': False, 'markers.line_width': 1,
-        'estimator.method': 'gpinet', 'estimator.weights': str(corrupt),
-        'estimator.fallback_to_nsm': True})
-    proc = start_node(cmd, log_path=log)
-    probe = Probe('bad_input_probe')
-    qos = reliable_qos()
-    probe.src = probe.node.create_publisher(PointCloud2, 'source_points', qos)
-    probe.tgt = probe.node.create_publisher(PointCloud2, 'target_points', qos)
-    probe.transforms = probe.collect(TransformStamped, 'transform')
-    probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
-    probe.proc, probe.log, probe.stamp, probe.tmp = proc, log, 5000 * 10 ** 9, tmp
-    try:
-        probe.spin_until(lambda: proc.poll() is not None or (
-            probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
-            and probe.node.count_publishers('transform')), START_TIMEOUT, 'node discovery')
-        assert proc.poll() is None, log.read_text()[-2000:]
+    for probe in serve_pair_node('bad_input_probe', {
+            'markers.enabled': False, 'markers.line_width': 1, 'estimator.method': 'gpinet',
+            'estimator.weights': str(corrupt), 'estimator.fallback_to_nsm': True},
+            tmp / 'node.log'):
+        probe.stamp, probe.tmp = 5000 * 10 ** 9, tmp
         yield probe
-    finally:
-        probe.node.destroy_node()
-        code = stop_node(proc)
-    assert code == 0, f'exit code {code}\n{log.read_text()[-3000:]}'
 
 
 @pytest.fixture(scope='module')

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import (diagnostics_values, Probe, record_row, REPO,  # noqa: E402
-                         reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
+from ros_helpers import (diagnostics_values, record_row, RESULT_TIMEOUT,  # noqa: E402
+                         serve_pair_node)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -20,37 +20,9 @@ MAX_LINES = 40
 
 @pytest.fixture(scope='module')
 def pair_node(ros_context, tmp_path_factory):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import TransformStamped
-    from sensor_msgs.msg import PointCloud2
-    from visualization_msgs.msg import MarkerArray
-
-    from gpinet_ros.ros.process import node_command, start_node, stop_node
-
-    log = tmp_path_factory.mktemp('pair') / 'node.log'
-    cmd = node_command(REPO / 'config' / 'indoor.yaml',
-                       {'qos.reliable': True, 'publish_aligned': True,
-                        'markers.max_lines': MAX_LINES})
-    proc = start_node(cmd, log_path=log)
-    probe = Probe('pair_probe')
-    qos = reliable_qos()
-    probe.src = probe.node.create_publisher(PointCloud2, 'source_points', qos)
-    probe.tgt = probe.node.create_publisher(PointCloud2, 'target_points', qos)
-    probe.transforms = probe.collect(TransformStamped, 'transform')
-    probe.markers = probe.collect(MarkerArray, 'correspondences')
-    probe.aligned = probe.collect(PointCloud2, 'aligned_points')
-    probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
-    probe.proc, probe.log = proc, log
-    try:
-        probe.spin_until(lambda: proc.poll() is not None or (
-            probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
-            and probe.node.count_publishers('transform')), START_TIMEOUT, 'node discovery')
-        assert proc.poll() is None, log.read_text()[-2000:]
-        yield probe
-    finally:
-        probe.node.destroy_node()
-        code = stop_node(proc)
-    assert code == 0, f'exit code {code}\n{log.read_text()[-3000:]}'
+    yield from serve_pair_node('pair_probe', {'publish_aligned': True,
+                                              'markers.max_lines': MAX_LINES},
+                               tmp_path_factory.mktemp('pair') / 'node.log')
 
 
 @pytest.fixture(scope='module')
