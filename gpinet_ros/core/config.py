@@ -145,13 +145,7 @@ class GPINetConfig:
         """Raise ValueError naming the first bad field; return self when all are valid."""
         if self.profile not in PROFILES:
             raise ValueError(f'profile = {self.profile!r} is invalid: must be one of {PROFILES}')
-        for name, value, meta in _leaves(self):
-            lo, hi = meta.get('range') or (None, None)
-            if lo is not None and not lo <= value <= hi:
-                raise ValueError(f'{name} = {value!r} is invalid: must be in [{lo}, {hi}]')
-            if meta.get('choices') and value not in meta['choices']:
-                raise ValueError(f'{name} = {value!r} is invalid: must be one of '
-                                 f'{meta["choices"]}')
+        check_fields(self)
         pre, nsm = self.preprocess, self.nsm
         cross = [
             (pre.max_range == 0 or pre.max_range > pre.min_range, 'preprocess.max_range',
@@ -175,12 +169,15 @@ def _leaves(config: Any, prefix: str = ''):
             yield f'{prefix}{f.name}', value, f.metadata
 
 
-def field_metadata(dotted: str) -> Mapping[str, Any]:
-    """Description, range and choices of a core field (for ROS parameter descriptors)."""
-    for name, _, meta in _leaves(GPINetConfig()):
-        if name == dotted:
-            return meta
-    raise ValueError(f'unknown config field {dotted!r}')
+def check_fields(config: Any) -> None:
+    """ValueError naming the first leaf outside its metadata 'range' or 'choices'."""
+    for name, value, meta in _leaves(config):
+        lo, hi = meta.get('range') or (None, None)
+        if lo is not None and not lo <= value <= hi:
+            raise ValueError(f'{name} = {value!r} is invalid: must be in [{lo}, {hi}]')
+        if meta.get('choices') and value not in meta['choices']:
+            raise ValueError(f'{name} = {value!r} is invalid: must be one of '
+                             f'{meta["choices"]}')
 
 
 def profile_config(profile: str) -> GPINetConfig:
@@ -206,15 +203,7 @@ def profile_config(profile: str) -> GPINetConfig:
 
 def flatten(config: Any, prefix: str = '') -> dict[str, Any]:
     """Dotted names to leaf values: {'features.voxel_size': 0.05, ...}."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        name = f'{prefix}{f.name}'
-        if dataclasses.is_dataclass(value):
-            out.update(flatten(value, name + '.'))
-        else:
-            out[name] = value
-    return out
+    return {name: value for name, value, _ in _leaves(config, prefix)}
 
 
 def get_field(config: Any, dotted: str) -> Any:

@@ -37,7 +37,6 @@ class PoseEstimate:
     transform: np.ndarray       # (4, 4) float64
     inlier_mask: np.ndarray     # (K,) bool
     agreement: float
-    num_hypotheses: int
 
 
 @dataclass(frozen=True)
@@ -102,7 +101,7 @@ def estimate_pose(corr: np.ndarray, nsm: NSMConfig, scorer: InlierScorer | None 
         T, mask = refine_pose(src, tgt, out.transform, nsm.inlier_threshold,
                               nsm.refine_iterations)
     return PoseEstimate(T[0].double().cpu().numpy(), mask[0].cpu().numpy(),
-                        float(out.agreement[0]), int(seeds.shape[1]))
+                        float(out.agreement[0]))
 
 
 def load_scorer(config: GPINetConfig) -> InlierScorer | None:

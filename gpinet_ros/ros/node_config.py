@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from gpinet_ros.core.config import check_fields
+
 MODES = ('pair', 'odometry')
 
 
@@ -74,9 +76,5 @@ class NodeConfig:
             raise ValueError(f'mode = {self.mode!r} is invalid: must be one of {MODES}')
         if not self.odom_frame:
             raise ValueError("odom_frame = '' is invalid: must be a frame name")
-        if self.sync.slop < 0:
-            raise ValueError(f'sync.slop = {self.sync.slop!r} is invalid: must be >= 0')
-        if self.markers.max_lines < 0:
-            raise ValueError(f'markers.max_lines = {self.markers.max_lines!r} is invalid: '
-                             'must be >= 0')
+        check_fields(self)          # the ranges in the field metadata, as ROS enforces them
         return self
