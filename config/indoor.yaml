@@ -55,6 +55,7 @@ gpinet_register:
     refine:
       icp: 'gicp'
       max_correspondence_distance: 0.15
+      voxel_resolution: 0.2
       max_iterations: 30
       max_correction_deg: 10.0
       max_correction_m: 0.5

@@ -24,14 +24,14 @@ gpinet_register:
       line_width: 0.02  # line width in metres
     profile: 'outdoor'
     preprocess:
-      voxel_size: 0.3
+      voxel_size: 0.5
       min_range: 2.0
       max_range: 80.0
       min_points: 100
       max_points: 5000000
     features:
       normal_neighbors: 15
-      fpfh_radius: 1.5
+      fpfh_radius: 2.5
       fpfh_max_nn: 25
       num_keypoints: 1500
       seed: 0
@@ -53,8 +53,9 @@ gpinet_register:
       device: 'cpu'
       num_threads: 0
     refine:
-      icp: 'gicp'
+      icp: 'vgicp'
       max_correspondence_distance: 1.0
+      voxel_resolution: 1.0
       max_iterations: 30
       max_correction_deg: 10.0
       max_correction_m: 2.0

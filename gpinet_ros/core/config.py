@@ -16,7 +16,7 @@ import yaml
 
 PROFILES = ('indoor', 'outdoor')
 METHODS = ('gpinet', 'nsm')
-ICP_METHODS = ('none', 'gicp', 'plane_icp', 'icp')
+ICP_METHODS = ('none', 'gicp', 'vgicp', 'plane_icp', 'icp')
 
 
 def _param(default: Any, description: str, lo: float | None = None, hi: float | None = None,
@@ -100,6 +100,8 @@ class RefineConfig:
                       choices=ICP_METHODS)
     max_correspondence_distance: float = _param(0.15, 'ICP matching distance (m)',
                                                 1e-3, 100.0)
+    voxel_resolution: float = _param(0.2, "vgicp: voxel size of the target's Gaussian map (m)",
+                                     1e-3, 100.0)
     max_iterations: int = _param(30, 'ICP iterations at most', 1, 1000)
     max_correction_deg: float = _param(10.0, 'larger ICP rotations are rejected as '
                                              'divergence', 0.0, 180.0)
@@ -187,12 +189,18 @@ def profile_config(profile: str) -> GPINetConfig:
     if profile == 'outdoor':
         return GPINetConfig(
             profile='outdoor',
-            preprocess=PreprocessConfig(voxel_size=0.30, min_range=2.0, max_range=80.0),
-            # Neighbourhood sizes drive the FPFH cost: budgeted for <= 150 ms per scan.
-            features=FeatureConfig(normal_neighbors=15, fpfh_radius=1.5, fpfh_max_nn=25,
+            # 0.5 m voxels, not the paper's 0.3 m: 11k instead of 20k points per HDL-64 scan
+            # make every stage cheaper, and with the same keypoint budget more keypoints have
+            # a true partner (more inliers on the KITTI clip; benchmarks/voxel_sweep.py).
+            preprocess=PreprocessConfig(voxel_size=0.5, min_range=2.0, max_range=80.0),
+            # Neighbourhood sizes drive the FPFH cost (Open3D's runs on one core).
+            features=FeatureConfig(normal_neighbors=15, fpfh_radius=2.5, fpfh_max_nn=25,
                                    num_keypoints=1500),
             nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6, max_seeds=100),
-            refine=RefineConfig(max_correspondence_distance=1.0, max_correction_m=2.0),
+            # VGICP looks correspondences up in a voxel map instead of a KD-tree: half the
+            # cost of GICP on 0.3 m scans at the same accuracy (benchmarks/bench_pipeline.py).
+            refine=RefineConfig(icp='vgicp', voxel_resolution=1.0,
+                                max_correspondence_distance=1.0, max_correction_m=2.0),
             # Sparse LiDAR FPFH gives 2-3% inliers on real scans: gate on the count instead.
             acceptance=AcceptanceConfig(min_inliers=20, min_inlier_ratio=0.01),
         )

@@ -25,12 +25,17 @@ class NSMResult:
 
 
 def pairwise_distance(x: Tensor) -> Tensor:
-    """Exact Euclidean distances (B, N, 3) -> (B, N, N).
+    """Euclidean distances (B, N, 3) -> (B, N, N) by the matmul identity, after centring.
 
-    cdist's matmul shortcut loses centimetres at LiDAR ranges in float32, which is the size
-    of the inlier threshold indoors, so the direct form is used.
+    The identity's float32 error grows with |x|^2, not with the distance: centring makes it
+    the cloud's spread, not its range from the origin (a map far away). At an 80 m LiDAR
+    spread that is under 0.5 mm at the 0.6 m compatibility scale, and 5x cheaper than the
+    direct form, which matters because the N x N passes are memory-bound.
     """
-    return torch.cdist(x, x, compute_mode='donot_use_mm_for_euclid_dist')
+    c = x - x.mean(dim=1, keepdim=True)
+    d = torch.cdist(c, c, compute_mode='use_mm_for_euclid_dist')
+    d.diagonal(dim1=-2, dim2=-1).zero_()        # exact self-distances (spectral_scores)
+    return d
 
 
 def spatial_compatibility(src: Tensor, tgt: Tensor, sigma_d: float,
@@ -42,23 +47,30 @@ def spatial_compatibility(src: Tensor, tgt: Tensor, sigma_d: float,
     if d_src is None:
         d_src = pairwise_distance(src)
     diff = pairwise_distance(tgt).sub_(d_src)
-    return diff.square_().div_(-sigma_d ** 2).add_(1.0).clamp_min_(0.0)
+    # in place: a fresh N x N tensor costs more in page faults than the arithmetic
+    return diff.mul_(diff).mul_(-1.0 / sigma_d ** 2).add_(1.0).clamp_min_(0.0)
 
 
-def leading_eigenvector(M: Tensor, iterations: int = 10) -> Tensor:
-    """Power iteration on non-negative (..., n, n) matrices -> (..., n), unit norm, >= 0."""
+def leading_eigenvector(M: Tensor, iterations: int = 10, shift: float = 0.0) -> Tensor:
+    """Power iteration on non-negative (..., n, n) matrices -> (..., n), unit norm, >= 0.
+
+    `shift` iterates on M - shift * I without forming it (same eigenvectors).
+    """
     v = torch.ones(M.shape[:-1], dtype=M.dtype, device=M.device)
     for _ in range(iterations):
-        v = (M @ v.unsqueeze(-1)).squeeze(-1)
+        w = (M @ v.unsqueeze(-1)).squeeze(-1)
+        v = (w - shift * v) if shift else w
         v = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     return v
 
 
 def spectral_scores(M_sc: Tensor, iterations: int = 10) -> Tensor:
-    """Network-free inlier scores: leading eigenvector of the compatibility graph (B, N)."""
-    M = M_sc.clone()
-    M.diagonal(dim1=-2, dim2=-1).zero_()
-    return leading_eigenvector(M, iterations)
+    """Network-free inlier scores: leading eigenvector of the compatibility graph (B, N).
+
+    The graph has no self-loops; M_sc's diagonal is exactly 1, so M_sc - I is that graph and
+    no N x N copy is needed.
+    """
+    return leading_eigenvector(M_sc, iterations, shift=1.0)
 
 
 def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_seeds: int,
@@ -71,13 +83,29 @@ def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_s
     """
     B, N = scores.shape
     num = max(1, min(max_seeds, int(round(N * ratio)), N))
-    ranked = scores
-    if nms:
-        near = (pairwise_distance(src) if d_src is None else d_src) < radius  # (B, N, N)
-        neighbour_best = scores.unsqueeze(1).masked_fill(~near, float('-inf')).amax(dim=2)
-        is_peak = scores >= neighbour_best
-        ranked = scores + is_peak.to(scores.dtype) * (scores.abs().amax() + 1.0) * 2.0
-    return ranked.topk(num, dim=1).indices
+    if not nms:
+        return scores.topk(num, dim=1).indices
+    if d_src is None:
+        d_src = pairwise_distance(src)
+    # Peaks are tested among the best-scored candidates first: when those hold `num` peaks,
+    # they are the best `num` peaks overall (any other peak scores lower), so the result is
+    # the same as testing all N, for a fraction of the N x N work.
+    cand, is_peak = _peaks(scores, d_src, radius, min(N, 4 * num))
+    if int(is_peak.sum(1).min()) < num and cand.shape[1] < N:
+        cand, is_peak = _peaks(scores, d_src, radius, N)
+    top = scores.gather(1, cand)
+    ranked = top + is_peak.to(scores.dtype) * (scores.abs().amax() + 1.0) * 2.0
+    return cand.gather(1, ranked.topk(num, dim=1).indices)
+
+
+def _peaks(scores: Tensor, d_src: Tensor, radius: float, count: int) -> tuple[Tensor, Tensor]:
+    """The `count` best-scored indices (B, C) and whether each is a local maximum (B, C)."""
+    B, N = scores.shape
+    cand = scores.topk(count, dim=1).indices
+    rows = d_src.gather(1, cand.unsqueeze(-1).expand(-1, -1, N))            # (B, C, N)
+    others = scores.unsqueeze(1).expand(-1, count, -1)
+    neighbour_best = torch.where(rows < radius, others, float('-inf')).amax(dim=2)
+    return cand, scores.gather(1, cand) >= neighbour_best
 
 
 def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
@@ -137,10 +165,9 @@ def two_stage_nsm(src: Tensor, tgt: Tensor, scores: Tensor, seeds: Tensor,
     w = leading_eigenvector(Ms2, power_iterations)
     hyps = kabsch(s2, t2, w).reshape(B, -1, 4, 4)                       # (B, S, 4, 4)
 
-    S = hyps.shape[1]
-    res = residuals(hyps.flatten(0, 1), src.repeat_interleave(S, 0),
-                    tgt.repeat_interleave(S, 0)).reshape(B, S, N)
-    inl = res < inlier_threshold
+    R, t = hyps[..., :3, :3], hyps[..., None, :3, 3]                    # (B, S, 3, 3), (B, S, 1, 3)
+    res = (src.unsqueeze(1) @ R.transpose(-1, -2) + t - tgt.unsqueeze(1)).norm(dim=-1)
+    inl = res < inlier_threshold                                        # (B, S, N)
     counts = inl.sum(dim=2)                                             # (B, S)
     best = counts.argmax(dim=1)
     ar = torch.arange(B, device=src.device)

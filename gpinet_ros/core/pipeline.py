@@ -147,11 +147,15 @@ class Registrator:
         return self.register_features(self.features(src_points), self.features(tgt_points))
 
     def register_features(self, src: CloudFeatures, tgt: CloudFeatures,
-                          prior: np.ndarray | None = None) -> RegistrationResult:
+                          prior: np.ndarray | None = None,
+                          reused_target: bool = False) -> RegistrationResult:
         """Register prepared clouds. `prior` (4x4), when given, is tried by ICP alone if the
-        global estimate is rejected (constant-velocity odometry)."""
+        global estimate is rejected (constant-velocity odometry). `reused_target`: the
+        target's features were paid for by an earlier registration, so its stage times are
+        left out of this one's timings."""
         timings = {f'src_{k}': v for k, v in src.timings_ms.items()}
-        timings.update({f'tgt_{k}': v for k, v in tgt.timings_ms.items()})
+        if not reused_target:
+            timings.update({f'tgt_{k}': v for k, v in tgt.timings_ms.items()})
         t0 = time.perf_counter()
         pairs = match_features(src, tgt, self.config.correspondences.mutual)
         corr = correspondence_xyz(src, tgt, pairs)
@@ -247,7 +251,8 @@ class OdometryEstimator:
             self._previous = current
             return OdometryStep(self.pose.copy(), None)
         prior = self._motion if self.registrator.config.odometry.constant_velocity else None
-        result = self.registrator.register_features(current, self._previous, prior)
+        result = self.registrator.register_features(current, self._previous, prior,
+                                                    reused_target=True)
         if result.success:
             self.pose = self.pose @ result.transform
             self._motion = result.transform

@@ -1,4 +1,4 @@
-"""Local refinement of a global estimate with small_gicp (GICP / point-to-plane / ICP)."""
+"""Local refinement of a global estimate with small_gicp (GICP, VGICP, point-to-plane, ICP)."""
 
 from __future__ import annotations
 
@@ -7,19 +7,33 @@ import numpy as np
 from .config import RefineConfig
 from .geometry import pose_errors
 
-_TYPES = {'gicp': 'GICP', 'plane_icp': 'PLANE_ICP', 'icp': 'ICP'}
+_TYPES = {'gicp': 'GICP', 'plane_icp': 'PLANE_ICP', 'icp': 'ICP'}   # KD-tree based
 
 
 def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int = 2):
-    """(small_gicp PointCloud with normals + covariances, its KdTree) of an already
-    downsampled cloud; features.compute_features builds it once per scan."""
+    """(small_gicp PointCloud with normals + covariances, its KdTree, {resolution: VGICP
+    voxel map}) of an already downsampled cloud; features.compute_features builds it once per
+    scan."""
     import small_gicp
 
     cloud = small_gicp.PointCloud(np.ascontiguousarray(xyz, dtype=np.float64))
     tree = small_gicp.KdTree(cloud, num_threads=num_threads)
     small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=num_neighbors,
                                             num_threads=num_threads)
-    return cloud, tree
+    return cloud, tree, {}
+
+
+def gaussian_voxel_map(cloud, resolution: float):
+    """VGICP target map of an icp_cloud, built on first use and kept with the cloud (a scan
+    is the target of the next odometry step and of every pair it is latched for)."""
+    import small_gicp
+
+    maps = cloud[2]
+    if resolution not in maps:
+        voxels = small_gicp.GaussianVoxelMap(resolution)
+        voxels.insert(cloud[0])
+        maps[resolution] = voxels
+    return maps[resolution]
 
 
 def icp_refine(src_cloud, tgt_cloud, T_init: np.ndarray, config: RefineConfig,
@@ -32,12 +46,16 @@ def icp_refine(src_cloud, tgt_cloud, T_init: np.ndarray, config: RefineConfig,
     """
     import small_gicp
 
-    (src_pc, _), (tgt_pc, tgt_tree) = src_cloud, tgt_cloud
-    result = small_gicp.align(
-        tgt_pc, src_pc, tgt_tree, init_T_target_source=np.asarray(T_init, dtype=np.float64),
-        registration_type=_TYPES[config.icp],
-        max_correspondence_distance=config.max_correspondence_distance,
-        num_threads=num_threads, max_iterations=config.max_iterations)
+    (src_pc, _), (tgt_pc, tgt_tree) = src_cloud[:2], tgt_cloud[:2]
+    common = dict(init_T_target_source=np.asarray(T_init, dtype=np.float64),
+                  max_correspondence_distance=config.max_correspondence_distance,
+                  num_threads=num_threads, max_iterations=config.max_iterations)
+    if config.icp == 'vgicp':
+        result = small_gicp.align(gaussian_voxel_map(tgt_cloud, config.voxel_resolution),
+                                  src_pc, **common)
+    else:
+        result = small_gicp.align(tgt_pc, src_pc, tgt_tree,
+                                  registration_type=_TYPES[config.icp], **common)
     T = np.asarray(result.T_target_source)
     if not np.isfinite(T).all() or result.num_inliers < 10:
         return T_init, False

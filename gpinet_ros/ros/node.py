@@ -261,14 +261,15 @@ class GPINetNode(Node):
         limit = self._core.preprocess.max_points
         t0 = time.perf_counter()
         src_xyz = self._convert(src_msg, 'source', limit)
-        if self._tgt_cache is not None and self._tgt_cache[0] is tgt_msg:
+        reused = self._tgt_cache is not None and self._tgt_cache[0] is tgt_msg
+        if reused:
             tgt_f = self._tgt_cache[1]                  # latched map: features computed once
         else:
             tgt_f = self._features(self._convert(tgt_msg, 'target', limit), 'target')
             self._tgt_cache = (tgt_msg, tgt_f)
         convert_ms = 1e3 * (time.perf_counter() - t0)
         src_f = self._features(src_xyz, 'source')
-        result = self._registrator.register_features(src_f, tgt_f)
+        result = self._registrator.register_features(src_f, tgt_f, reused_target=reused)
         src_frame, tgt_frame = src_msg.header.frame_id, tgt_msg.header.frame_id
         self._note_frames(src_frame, tgt_frame)
         if not self._accept(job, result, convert_ms):
