@@ -165,7 +165,7 @@ def two_stage_nsm(src: Tensor, tgt: Tensor, scores: Tensor, seeds: Tensor,
     w = leading_eigenvector(Ms2, power_iterations)
     hyps = kabsch(s2, t2, w).reshape(B, -1, 4, 4)                       # (B, S, 4, 4)
 
-    R, t = hyps[..., :3, :3], hyps[..., None, :3, 3]                    # (B, S, 3, 3), (B, S, 1, 3)
+    R, t = hyps[..., :3, :3], hyps[..., None, :3, 3]            # (B, S, 3, 3), (B, S, 1, 3)
     res = (src.unsqueeze(1) @ R.transpose(-1, -2) + t - tgt.unsqueeze(1)).norm(dim=-1)
     inl = res < inlier_threshold                                        # (B, S, N)
     counts = inl.sum(dim=2)                                             # (B, S)

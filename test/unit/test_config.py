@@ -5,10 +5,11 @@ from gpinet_ros.core.config import (flatten, load_config, parse_override, profil
 
 
 def test_profiles_carry_the_benchmark_settings():
+    # the paper's thresholds; outdoor voxels are 0.5 m, not its 0.3 m (voxel_sweep.py)
     indoor, outdoor = profile_config('indoor'), profile_config('outdoor')
     assert indoor.preprocess.voxel_size == 0.05 and indoor.nsm.inlier_threshold == 0.10
-    assert outdoor.preprocess.voxel_size == 0.30 and outdoor.nsm.inlier_threshold == 0.6
-    assert outdoor.nsm.sigma_d == 0.6
+    assert outdoor.preprocess.voxel_size == 0.5 and outdoor.nsm.inlier_threshold == 0.6
+    assert outdoor.nsm.sigma_d == 0.6 and outdoor.features.fpfh_radius == 2.5
 
 
 def test_leaf_types_are_ros_parameter_types():
@@ -43,7 +44,7 @@ def test_params_file_form_and_plain_yaml(tmp_path):
     assert read_params_file(tmp_path / 'p.yaml')['nsm.k1'] == 40
     cfg = load_config(tmp_path / 'p.yaml')                      # node-only `mode` is ignored
     assert cfg.profile == 'outdoor' and cfg.nsm.k1 == 40
-    assert cfg.preprocess.voxel_size == 0.30                    # profile defaults underneath
+    assert cfg.preprocess == profile_config('outdoor').preprocess  # profile defaults beneath
     (tmp_path / 'q.yaml').write_text('profile: indoor\nnsm:\n  kk: 1\n')
     with pytest.raises(ValueError, match='nsm.kk'):
         load_config(tmp_path / 'q.yaml')

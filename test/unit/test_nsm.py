@@ -1,9 +1,11 @@
 import numpy as np
+import pytest
 import torch
 
 from gpinet_ros.core.config import NSMConfig
 from gpinet_ros.core.geometry import make_transform, pose_errors, random_rotation, transform_points
-from gpinet_ros.core.nsm import select_seeds, spatial_compatibility
+from gpinet_ros.core.nsm import (pairwise_distance, select_seeds, spatial_compatibility,
+                                 spectral_scores)
 from gpinet_ros.core.pipeline import estimate_pose
 
 
@@ -65,3 +67,48 @@ def test_seed_nms_spreads_seeds(rng):
     d = torch.cdist(src[0, seeds[0]], src[0, seeds[0]])
     d_top = torch.cdist(src[0, top[0]], src[0, top[0]])
     assert d[d > 0].min() >= d_top[d_top > 0].min()
+
+
+def _seeds_reference(scores, src, radius, num):
+    """select_seeds written the slow way: every point tested for being a local maximum."""
+    d = torch.cdist(src.double(), src.double())
+    out = []
+    for b in range(scores.shape[0]):
+        s = scores[b]
+        nb = torch.where(d[b] < radius, s.unsqueeze(0).expand(len(s), -1),
+                         torch.tensor(float('-inf'))).amax(1)
+        peak = s >= nb
+        order = sorted(range(len(s)), key=lambda i: (not peak[i], -float(s[i])))
+        out.append(sorted(order[:num]))
+    return out
+
+
+@pytest.mark.parametrize('radius', [0.5, 3.0, 50.0])   # 50 m: few peaks, the full-N fallback
+def test_seed_selection_equals_testing_every_point(rng, radius):
+    src = torch.tensor(rng.uniform(0, 20, size=(2, 600, 3)), dtype=torch.float32)
+    scores = torch.rand(2, 600, generator=torch.Generator().manual_seed(3))
+    seeds = select_seeds(scores, src, radius=radius, ratio=0.1, max_seeds=40)
+    expected = _seeds_reference(scores, src, radius, 40)
+    assert [sorted(row) for row in seeds.tolist()] == expected
+
+
+def test_pairwise_distance_accurate_far_from_the_origin(rng):
+    # a 160 m LiDAR-sized spread, 5 km from the origin (a map frame): centring keeps the
+    # float32 matmul form within a millimetre at the compatibility scale
+    x = rng.uniform(-80, 80, size=(1, 800, 3)) + np.array([5000.0, -3000.0, 20.0])
+    d = pairwise_distance(torch.tensor(x, dtype=torch.float32)).double()
+    exact = torch.cdist(torch.tensor(x), torch.tensor(x))
+    assert torch.all(d.diagonal(dim1=-2, dim2=-1) == 0)
+    err = (d - exact).abs()
+    assert float(err[exact > 0.3].max()) < 1e-3
+    assert float(err.max()) < 0.1
+
+
+def test_spectral_scores_match_the_graph_without_self_loops(rng):
+    src = torch.tensor(rng.normal(size=(1, 200, 3)), dtype=torch.float32)
+    M = spatial_compatibility(src, src + 0.05 * torch.randn(1, 200, 3), sigma_d=0.1)
+    A = M.clone()
+    A.diagonal(dim1=-2, dim2=-1).zero_()
+    expected = torch.linalg.eigh(A.double())[1][0, :, -1].abs()
+    got = spectral_scores(M, iterations=100).double()[0]
+    assert torch.allclose(got, expected, atol=1e-4)

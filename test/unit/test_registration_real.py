@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from gpinet_ros.core.config import profile_config
-from gpinet_ros.core.geometry import invert, make_transform, random_rotation, transform_points
+from gpinet_ros.core.geometry import (invert, make_transform, pose_errors, random_rotation,
+                                      transform_points)
 from gpinet_ros.core.pipeline import Registrator
 from shapes import DEGENERATE
 
@@ -86,3 +87,35 @@ def test_degenerate_geometry_is_rejected_not_confident(indoor, shape):
     result = indoor.register(shifted, cloud)
     assert not result.success and 'degenerate' in result.message
     assert result.constraint < 0.05
+
+
+@pytest.mark.parametrize('icp', ['gicp', 'vgicp', 'plane_icp'])
+def test_icp_refines_a_perturbed_kitti_estimate(kitti_scans, icp):
+    from gpinet_ros.core.config import with_overrides
+    from gpinet_ros.core.refine import icp_refine
+
+    scans, ref = kitti_scans
+    reg = Registrator(with_overrides(profile_config('outdoor'), {'refine.icp': icp}))
+    src, tgt = reg.features(scans[1]), reg.features(scans[0])
+    T_ref = ref['1_to_0']
+    T0 = make_transform(random_rotation(np.random.default_rng(0), 1.0), T_ref[:3, 3] +
+                        np.array([0.3, -0.2, 0.1])) @ make_transform(T_ref[:3, :3])
+    T, ok = icp_refine(src.cache['icp'], tgt.cache['icp'], T0, reg.config.refine)
+    re0, te0 = pose_errors(T0, T_ref)
+    re, te = pose_errors(T, T_ref)
+    assert ok and re < 0.3 and te < 0.1 and te < te0 / 3, (re, te, re0, te0)
+
+
+def test_odometry_timings_count_each_scan_once(outdoor, kitti_scans):
+    from gpinet_ros.core.pipeline import OdometryEstimator
+
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    assert odo.update(scans[0]).result is None          # the first scan sets the origin
+    step = odo.update(scans[1])
+    t = step.result.timings_ms
+    assert step.result.success
+    assert not any(k.startswith('tgt_') for k in t)    # the previous scan's features: reused
+    assert t['total'] == pytest.approx(sum(v for k, v in t.items() if k != 'total'))
+    pair = outdoor.register(scans[1], scans[0]).timings_ms
+    assert 'tgt_fpfh' in pair and 'src_fpfh' in pair
