@@ -26,8 +26,8 @@ bench: $(STAMP_BUILD)
 		&& python benchmarks/bench_odometry.py
 
 eval: $(STAMP_BUILD)
-	@$(ROS_ENV); gpinet-eval --pairs data/pairs.json --json results/eval.json \
-		--plot results/rr_vs_correspondences.png
+	@$(ROS_ENV); gpinet-eval --pairs data/pairs.json --num-correspondences 250,500,1000,2500,5000 \
+		--json results/eval.json --plot results/rr_vs_correspondences.png
 
 build: $(STAMP_BUILD)
 deps: $(STAMP_DEPS)

@@ -1,6 +1,7 @@
 """End-to-end odometry latency per scan on the bundled KITTI clip, beside KISS-ICP and small_gicp.
 
-    python benchmarks/bench_odometry.py [--repeats 3]
+    python benchmarks/bench_odometry.py [--repeats 3] [--set NAME=VALUE]
+                                        [--fastdds-profile config/fastdds_large_messages.xml]
 
 register_node (odometry mode, config/odometry.yaml) runs as its own process and the clip is
 played into it over DDS; latency = publish -> odometry received, one scan at a time (so it is
@@ -68,7 +69,7 @@ def _errors(poses: list[np.ndarray], ref: dict) -> tuple[float, float]:
 def _row(name: str, times: list[float], errs: tuple[float, float] | None) -> str:
     ms = 1e3 * np.asarray(times)
     err = f'{errs[0]:8.3f} {errs[1]:8.3f}' if errs else f'{"-":>8} {"-":>8}'
-    return (f'{name:<42} {len(ms):>3} {np.median(ms):8.0f} {np.percentile(ms, 90):8.0f} '
+    return (f'{name:<58} {len(ms):>3} {np.median(ms):8.0f} {np.percentile(ms, 90):8.0f} '
             f'{ms.max():8.0f} {1e3 / np.median(ms):6.1f} | {err}')
 
 
@@ -79,8 +80,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--log', default='')
     p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                    help='node parameter, e.g. --set estimator.method=gpinet')
+    p.add_argument('--fastdds-profile', default='', metavar='XML',
+                   help='Fast DDS profiles file for the node and the player, e.g. '
+                        'config/fastdds_large_messages.xml (default: the middleware default)')
     args = p.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if args.fastdds_profile:                # read when a participant is made: before rclpy.init
+        for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+            os.environ[var] = str(Path(args.fastdds_profile).resolve())
     from gpinet_ros.core.io import read_points
     from gpinet_ros.core.resources import share_path
     from gpinet_ros.demo import run_node
@@ -99,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     node_times = [v for lat in lats for k, v in lat.items() if k > 0]
     node_errs = [_errors([r[i] for i in sorted(r)], ref) for r in runs if len(r) == len(scans)]
     method = overrides.get('estimator.method', 'nsm')
-    rows = [_row(f'register_node ({method}), e2e over DDS', node_times,
+    dds = ', large-message SHM' if args.fastdds_profile else ''
+    rows = [_row(f'register_node ({method}{dds}), e2e over DDS', node_times,
                  (max(e[0] for e in node_errs), max(e[1] for e in node_errs))
                  if node_errs else None)]
     for name, fn in (('KISS-ICP 1.3 (frame-to-map)', _kiss_icp),
@@ -113,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(_row(name, times, _errors(poses, ref)))
     print(f'\nKITTI clip, {len(scans)} scans x {args.repeats} runs, {os.cpu_count()} CPUs '
           f'(shared); errors = worst pair against the reference poses')
-    print(f'{"method":<42} {"n":>3} {"med ms":>8} {"p90 ms":>8} {"max ms":>8} {"Hz":>6} | '
+    print(f'{"method":<58} {"n":>3} {"med ms":>8} {"p90 ms":>8} {"max ms":>8} {"Hz":>6} | '
           f'{"RE deg":>8} {"TE m":>8}')
     print('\n'.join(rows))
     med = np.median(node_times) * 1e3 if node_times else float('inf')

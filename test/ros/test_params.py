@@ -104,3 +104,17 @@ def test_every_leaf_is_a_spec():
     core_specs = specs(profile_config('outdoor'), core=True)
     assert [s.name for s in core_specs] == list(flatten(profile_config('outdoor')))
     assert all(dataclasses.is_dataclass(NodeConfig) for _ in names)
+
+
+def test_fastdds_profile_gives_a_large_shared_memory_segment():
+    import xml.etree.ElementTree as ET
+
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(REPO / 'config' / 'fastdds_large_messages.xml').getroot()
+    shm = [t for t in root.iterfind('.//f:transport_descriptor', ns)
+           if t.findtext('f:type', namespaces=ns) == 'SHM']
+    assert shm and int(shm[0].findtext('f:segment_size', namespaces=ns)) >= 8 * 2 ** 20
+    user = root.findtext('.//f:participant/f:rtps/f:userTransports/f:transport_id',
+                         namespaces=ns)
+    assert user == shm[0].findtext('f:transport_id', namespaces=ns)
+    assert root.find('.//f:participant', ns).get('is_default_profile') == 'true'
