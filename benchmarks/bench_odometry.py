@@ -100,9 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     from gpinet_ros.core.config import parse_override
 
     overrides = dict(parse_override(s) for s in args.set)
+    in_node: dict[tuple[int, int], float] = {}
     runs, lats, code = run_node(node_args, [xyz_to_cloud(s, 'velodyne') for s in scans],
                                 share_path('config', 'odometry.yaml'), repeats=args.repeats,
-                                overrides=overrides)
+                                overrides=overrides, in_node=in_node)
     node_times = [v for lat in lats for k, v in lat.items() if k > 0]
     node_errs = [_errors([r[i] for i in sorted(r)], ref) for r in runs if len(r) == len(scans)]
     method = overrides.get('estimator.method', 'nsm')
@@ -124,6 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{"method":<58} {"n":>3} {"med ms":>8} {"p90 ms":>8} {"max ms":>8} {"Hz":>6} | '
           f'{"RE deg":>8} {"TE m":>8}')
     print('\n'.join(rows))
+    transport = [lats[r][i] - in_node[r, i] for r, i in in_node if i > 0 and i in lats[r]]
+    if transport:
+        print(f'register_node: of the end-to-end time, median {1e3 * np.median(transport):.0f} ms '
+              'is outside the node (DDS transport of the 2 MB scan and of the odometry '
+              'message; the rest is callback -> publish, /diagnostics latency_ms)')
     med = np.median(node_times) * 1e3 if node_times else float('inf')
     print(f'register_node median {med:.0f} ms: floor 200 ms '
           f'{"met" if med <= 200 else "NOT met"}, target 100 ms '

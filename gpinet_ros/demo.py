@@ -49,11 +49,14 @@ def _icp_baseline(scans: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
 
 
 def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int = 1,
-             overrides: dict | None = None) -> tuple[list[dict], list[dict], int]:
+             overrides: dict | None = None,
+             in_node: dict | None = None) -> tuple[list[dict], list[dict], int]:
     """Play the clouds through the node ``repeats`` times (reset service in between);
     ``overrides`` are extra ``-p name:=value`` parameters.
 
     Returns per repeat [{scan: pose}], [{scan: latency s}] and the node's exit code.
+    ``in_node``, when given, receives {(repeat, scan): s} of the node's own latency (callback
+    to publish, from /diagnostics), so that the transport's share can be told apart.
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from nav_msgs.msg import Odometry
@@ -72,7 +75,7 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
     rclpy.init()
     probe = rclpy.create_node('gpinet_demo_probe')
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    poses, failures = {}, {}
+    poses, failures, node_latency, sent = {}, {}, {}, []
     pub = probe.create_publisher(PointCloud2, 'points', reliable)
     probe.create_subscription(Odometry, 'odometry', lambda m: poses.setdefault(
         stamp_to_ns(m.header.stamp), (time.monotonic(), transform_to_matrix(m.pose.pose))),
@@ -80,6 +83,9 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
 
     def on_diag(msg: DiagnosticArray) -> None:
         for s in msg.status:
+            values = {v.key: v.value for v in s.values}
+            if 'latency_ms' in values and 'stamp_ns' in values:
+                node_latency[int(values['stamp_ns'])] = float(values['latency_ms']) / 1e3
             if (s.name.startswith('gpinet_register') and s.level != DiagnosticStatus.OK
                     and any(w in s.message for w in ('nothing published', 'skipped', 'error'))):
                 failures[time.monotonic()] = s.message
@@ -103,21 +109,28 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
             for i, cloud in enumerate(clouds):
                 stamp = base + int(i * args.period * 1e9)
                 cloud.header.stamp = ns_to_stamp(stamp)
-                sent = time.monotonic()
+                sent.append((r, i, stamp))
+                t_sent = time.monotonic()
                 pub.publish(cloud)
-                deadline = sent + args.timeout
+                deadline = t_sent + args.timeout
                 while stamp not in poses and time.monotonic() < deadline:
-                    if any(t > sent for t in failures):
+                    if any(t > t_sent for t in failures):
                         break
                     rclpy.spin_once(probe, timeout_sec=0.01)
                 if stamp in poses:
                     result[i] = poses[stamp][1]
-                    latencies[i] = poses[stamp][0] - sent
+                    latencies[i] = poses[stamp][0] - t_sent
                 else:
-                    why = [m for t, m in failures.items() if t > sent] or ['no odometry in time']
+                    why = [m for t, m in failures.items() if t > t_sent] or ['no odometry in time']
                     print(f'scan {i}: no odometry ({why[-1]})')
             results.append(result)
             all_latencies.append(latencies)
+        end = time.monotonic() + 1.0                    # the last scan's /diagnostics
+        while in_node is not None and sent and sent[-1][2] not in node_latency \
+                and time.monotonic() < end:
+            rclpy.spin_once(probe, timeout_sec=0.01)
+        if in_node is not None:
+            in_node.update({(r, i): node_latency[st] for r, i, st in sent if st in node_latency})
     finally:
         probe.destroy_node()
         rclpy.try_shutdown()
