@@ -191,14 +191,14 @@ def profile_config(profile: str) -> GPINetConfig:
             profile='outdoor',
             # 0.5 m voxels, not the paper's 0.3 m: 11k instead of 20k points per HDL-64 scan
             # make every stage cheaper, and with the same keypoint budget more keypoints have
-            # a true partner (more inliers on the KITTI clip; benchmarks/voxel_sweep.py).
+            # a true partner (as many or more inliers on the KITTI clip; voxel_sweep.py).
             preprocess=PreprocessConfig(voxel_size=0.5, min_range=2.0, max_range=80.0),
             # Neighbourhood sizes drive the FPFH cost (Open3D's runs on one core).
             features=FeatureConfig(normal_neighbors=15, fpfh_radius=2.5, fpfh_max_nn=25,
                                    num_keypoints=1500),
             nsm=NSMConfig(inlier_threshold=0.6, sigma_d=0.6, max_seeds=100),
             # VGICP looks correspondences up in a voxel map instead of a KD-tree: half the
-            # cost of GICP on 0.3 m scans at the same accuracy (benchmarks/bench_pipeline.py).
+            # cost of GICP on these scans, within 0.01 deg / 0.5 cm of it on the KITTI clip.
             refine=RefineConfig(icp='vgicp', voxel_resolution=1.0,
                                 max_correspondence_distance=1.0, max_correction_m=2.0),
             # Sparse LiDAR FPFH gives 2-3% inliers on real scans: gate on the count instead.
