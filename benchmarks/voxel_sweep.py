@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--repeats', type=int, default=3, help='front-end timing rounds')
     args = p.parse_args(argv)
     from gpinet_ros.core.config import load_config, parse_override
-    from gpinet_ros.core.geometry import pose_errors, transform_points
+    from gpinet_ros.core.evaluation.metrics import inlier_labels
+    from gpinet_ros.core.geometry import pose_errors
     from gpinet_ros.core.io import read_points
     from gpinet_ros.core.pipeline import Registrator
     from gpinet_ros.core.resources import share_path
@@ -72,9 +73,8 @@ def main(argv: list[str] | None = None) -> int:
             for i in range(len(scans) - gap):
                 T_ref = _chain(ref, i + gap, i)
                 res = reg.register_features(feats[k][i + gap], feats[k][i])
-                c = res.correspondences
-                resid = np.linalg.norm(transform_points(T_ref, c[:, :3]) - c[:, 3:], axis=1)
-                inl.append(int((resid < cfg.nsm.inlier_threshold).sum()))
+                labels = inlier_labels(res.correspondences, T_ref, cfg.nsm.inlier_threshold)
+                inl.append(int(labels.sum()))
                 re, te = pose_errors(res.transform, T_ref)
                 ok += res.success and re < 1.0 and te < 0.3
             cells.append(f' ok {ok}/{len(inl)} {min(inl):>3}-{max(inl):<3} |')

@@ -35,8 +35,8 @@ def kabsch(src: Tensor, tgt: Tensor, weights: Tensor | None = None) -> Tensor:
 
 
 def apply_transform(T: Tensor, points: Tensor) -> Tensor:
-    """(B, 4, 4) applied to (B, N, 3) -> (B, N, 3)."""
-    return points @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
+    """(..., 4, 4) applied to (..., N, 3) -> (..., N, 3); leading dims broadcast."""
+    return points @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]
 
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -116,7 +116,7 @@ def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
 
 
 def residuals(T: Tensor, src: Tensor, tgt: Tensor) -> Tensor:
-    """|T src - tgt| for (B, 4, 4) poses: (B, N)."""
+    """|T src - tgt| for (..., 4, 4) poses and (..., N, 3) points: (..., N)."""
     return (apply_transform(T, src) - tgt).norm(dim=-1)
 
 
@@ -165,9 +165,8 @@ def two_stage_nsm(src: Tensor, tgt: Tensor, scores: Tensor, seeds: Tensor,
     w = leading_eigenvector(Ms2, power_iterations)
     hyps = kabsch(s2, t2, w).reshape(B, -1, 4, 4)                       # (B, S, 4, 4)
 
-    R, t = hyps[..., :3, :3], hyps[..., None, :3, 3]            # (B, S, 3, 3), (B, S, 1, 3)
-    res = (src.unsqueeze(1) @ R.transpose(-1, -2) + t - tgt.unsqueeze(1)).norm(dim=-1)
-    inl = res < inlier_threshold                                        # (B, S, N)
+    res = residuals(hyps, src.unsqueeze(1), tgt.unsqueeze(1))           # (B, S, N), no copies
+    inl = res < inlier_threshold
     counts = inl.sum(dim=2)                                             # (B, S)
     best = counts.argmax(dim=1)
     ar = torch.arange(B, device=src.device)

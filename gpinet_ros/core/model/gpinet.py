@@ -115,6 +115,4 @@ class GPINet(nn.Module):
                                    feat_sigma=self.feat_sigma, k1=cfg.k1, k2=cfg.k2,
                                    inlier_threshold=cfg.inlier_threshold, sigma_d=cfg.sigma_d,
                                    power_iterations=cfg.power_iterations, M_sc=m_sc)
-        T = result.transform.to(src.dtype)                                   # (B, 4, 4)
-        moved = src @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
-        return (moved - tgt).norm(dim=-1)
+        return nsm.residuals(result.transform.to(src.dtype), src, tgt)
