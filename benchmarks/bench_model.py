@@ -4,13 +4,19 @@
                                      [--cpu-time] [--variants shipped]
 
 Times one `GPINet.score` call (both passes, pass-1 NSM included) under torch.inference_mode,
-after one warm-up, in three modes measured in the same run, interleaved call by call so that
+after one warm-up, in five modes measured in the same run, interleaved call by call so that
 load from other processes hits all of them alike:
-  reference  the computation before the speed work: one-shot N x N attention, the model
-             builds its own spatial-consistency matrix;
-  blocked    attention in blocks of query rows (layers.ATTENTION_TILE), own matrix;
-  pipeline   blocked, with the matrix estimate_pose has already built for the NSM (its cost
-             is not counted here: the pipeline pays it with or without the network).
+  reference  the computation before any speed work: one-shot N x N attention, IN and BN as two
+             passes, the model builds its own spatial-consistency matrix;
+  blocked    dense attention in blocks of query rows (layers.ATTENTION_TILE), own matrix;
+  blocked+M  blocked, with the matrix estimate_pose has already built for the NSM (its cost is
+             not counted: the pipeline pays it with or without the network) -- the default
+             computation before the sparse attention;
+  sparse     masked attention on M_sc's nonzeros (model/sparse.py, exact) where the mask is
+             sparse enough, blocked otherwise, IN and BN fused in one pass; own matrix;
+  sparse+M   sparse, with the pipeline's matrix: what estimate_pose runs now.
+The mask's density follows the correspondences' inlier ratio (--inlier-ratio; 30% gives
+about 10% nonzeros, like indoor FPFH pairs; outdoor LiDAR pairs have about 2%).
 Cells are the minimum of `repeats` calls (the least disturbed one: the machine is shared),
 wall clock, or process CPU time with --cpu-time (robust to other processes taking the cores;
 meaningful with --threads 1). Random weights: speed does not depend on training.
@@ -27,7 +33,7 @@ import time
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from gpinet_ros.core.model import GPINet, ModelConfig, layers  # noqa: E402
+from gpinet_ros.core.model import GPINet, ModelConfig, embedding, layers, sparse  # noqa: E402
 from gpinet_ros.core.nsm import spatial_compatibility  # noqa: E402
 
 VARIANTS = {
@@ -38,7 +44,7 @@ VARIANTS = {
     'PG-Net C128 L12': ModelConfig(use_oi=False, use_gfa=False, use_dmg=False, sigma_d=0.6,
                                    inlier_threshold=0.6),
 }
-MODES = ('reference', 'blocked', 'pipeline')
+MODES = ('reference', 'blocked', 'blocked+M', 'sparse', 'sparse+M')
 
 
 def synthetic_corr(n: int, inlier_ratio: float = 0.3, seed: int = 0) -> torch.Tensor:
@@ -54,30 +60,38 @@ def synthetic_corr(n: int, inlier_ratio: float = 0.3, seed: int = 0) -> torch.Te
     return torch.cat([src, tgt], dim=1).unsqueeze(0)
 
 
+def unfused_norm(x, inorm, bn):
+    return bn(inorm(x))
+
+
 @contextmanager
-def one_shot_attention():
-    """The reference computation: every attention as one N x N block."""
-    tile = layers.ATTENTION_TILE
-    layers.ATTENTION_TILE = sys.maxsize
+def before_sparse(one_shot: bool = False):
+    """The computation before the sparse attention: dense masked attention, IN and BN as two
+    passes; one_shot: every attention as one N x N block (the reference computation)."""
+    saved = (layers.ATTENTION_TILE, sparse.MAX_DENSITY, layers.instance_batch_norm)
+    layers.ATTENTION_TILE = sys.maxsize if one_shot else saved[0]
+    sparse.MAX_DENSITY = 0.0
+    layers.instance_batch_norm = embedding.instance_batch_norm = unfused_norm
     try:
         yield
     finally:
-        layers.ATTENTION_TILE = tile
+        layers.ATTENTION_TILE, sparse.MAX_DENSITY, layers.instance_batch_norm = saved
+        embedding.instance_batch_norm = saved[2]
 
 
 def score_call(model: GPINet, corr: torch.Tensor, mode: str):
     """A zero-argument call of `model.score` in the given mode."""
-    if mode == 'pipeline':
-        sigma = model.config.sigma_d
+    m_sc, sigma = None, model.config.sigma_d
+    if mode.endswith('+M'):
         with torch.inference_mode():
             m_sc = spatial_compatibility(corr[..., :3], corr[..., 3:], sigma)
+    if mode.startswith('sparse'):
         return lambda: model.score(corr, m_sc, sigma)
-    if mode == 'reference':
-        def reference():
-            with one_shot_attention():
-                return model.score(corr)
-        return reference
-    return lambda: model.score(corr)
+
+    def dense():
+        with before_sparse(one_shot=mode == 'reference'):
+            return model.score(corr, m_sc, sigma)
+    return dense
 
 
 def time_modes(model: GPINet, corr: torch.Tensor, repeats: int, cpu_time: bool) -> list[float]:
@@ -103,13 +117,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument('--cpu-time', action='store_true',
                     help='process CPU time instead of wall time')
     ap.add_argument('--variants', nargs='*', default=None, help='substrings of variant names')
+    ap.add_argument('--inlier-ratio', type=float, default=0.3,
+                    help='share of rigid pairs in the synthetic correspondences')
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     names = [n for n in VARIANTS if not args.variants or any(v in n for v in args.variants)]
     what = 'CPU time' if args.cpu_time else 'wall time'
     print(f'torch {torch.__version__}, {args.threads} threads, ms per score() call (minimum '
-          f'{what} of {args.repeats})')
+          f'{what} of {args.repeats}), inlier ratio {args.inlier_ratio:g}')
     print(f'{"variant":24s} {"mode":10s} {"params":>8s} '
           + ' '.join(f'{f"N={n}":>8s}' for n in args.sizes))
     for name in names:
@@ -117,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
         params = sum(p.numel() for p in model.parameters())
         rows = [[] for _ in MODES]
         for n in args.sizes:
-            for row, ms in zip(rows, time_modes(model, synthetic_corr(n), args.repeats,
+            for row, ms in zip(rows, time_modes(model, synthetic_corr(n, args.inlier_ratio), args.repeats,
                                                 args.cpu_time)):
                 row.append(ms)
         for mode, row in zip(MODES, rows):

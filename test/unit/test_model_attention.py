@@ -1,11 +1,12 @@
-"""Blocked attention and reuse of the pipeline's M_sc: the fast path gives the one-shot result."""
+"""Blocked and sparse attention, fused norms and reuse of the pipeline's M_sc: the fast paths
+give the one-shot result."""
 
 import sys
 
 import pytest
 import torch
 
-from gpinet_ros.core.model import GPINet, ModelConfig, layers, load_weights
+from gpinet_ros.core.model import GPINet, ModelConfig, layers, load_weights, sparse
 from gpinet_ros.core.nsm import spatial_compatibility
 from gpinet_ros.core.resources import share_path
 
@@ -28,6 +29,58 @@ def _rigid_pairs(n: int, scale: float, seed: int = 0) -> torch.Tensor:
 
 def _set_tile(monkeypatch, tile: int) -> None:
     monkeypatch.setattr(layers, 'ATTENTION_TILE', tile)
+    monkeypatch.setattr(sparse, 'MAX_DENSITY', 0.0)    # the dense path only
+
+
+def _sparse_mask(B: int, N: int, density: float, seed: int = 0) -> torch.Tensor:
+    """Non-negative (B, N, N) with about `density` nonzeros, 1 on the diagonal as in M_sc;
+    row 0 fully nonzero, row 1 only its diagonal (the two extremes of a row's pattern)."""
+    g = torch.Generator().manual_seed(seed)
+    m = torch.rand(B, N, N, generator=g)
+    m = m * (torch.rand(B, N, N, generator=g) < density)
+    m[:, 0] = torch.rand(B, N, generator=g) + 0.1
+    m[:, 1] = 0.0
+    m[:, torch.arange(N), torch.arange(N)] = 1.0
+    return m
+
+
+def test_sparse_attention_equals_the_formula():
+    B, C, N = 2, 8, 60
+    q, k, v = (3.0 * torch.randn(B, C, N) for _ in range(3))   # large logits: shift matters
+    m = _sparse_mask(B, N, 0.15)
+    expected = v @ torch.softmax(q.transpose(1, 2) @ k * m, dim=-1).transpose(1, 2)
+    with torch.no_grad():
+        mask = sparse.sparse_compatibility(m)
+        assert mask is not None and mask.shape == m.shape
+        assert mask.csr[1].values().numel() == int((m[1] > 0).sum())
+        got = layers.attention(q, k, v, mask)
+    assert torch.allclose(got, expected, atol=1e-5, rtol=1e-4)
+
+
+def test_sparse_form_only_when_it_pays_and_without_autograd():
+    m = _sparse_mask(1, 40, 0.1)
+    assert sparse.sparse_compatibility(m) is None                  # grad mode: dense path
+    with torch.no_grad():
+        assert sparse.sparse_compatibility(m) is not None
+        assert sparse.sparse_compatibility(m, max_density=0.05) is None
+        assert sparse.sparse_compatibility(torch.ones(1, 40, 40)) is None   # all compatible
+
+
+def test_fused_instance_batch_norm_equals_two_passes():
+    x = torch.randn(3, 16, 70)
+    inorm = torch.nn.InstanceNorm1d(16, eps=layers.IN_EPS)
+    bn = torch.nn.BatchNorm1d(16)
+    with torch.no_grad():
+        bn.running_mean.normal_()
+        bn.running_var.uniform_(0.2, 3.0)
+        bn.weight.normal_()
+        bn.bias.normal_()
+    bn.eval()
+    with torch.no_grad():
+        assert torch.allclose(layers.instance_batch_norm(x, inorm, bn), bn(inorm(x)),
+                              atol=1e-5, rtol=1e-5)
+    bn.train()                                         # training: batch statistics, unfused
+    assert torch.equal(layers.instance_batch_norm(x, inorm, bn), bn(inorm(x)))
 
 
 @pytest.mark.parametrize('masked', [True, False])
@@ -73,10 +126,16 @@ def test_shipped_weights_give_the_one_shot_logits(monkeypatch, profile, scale):
     _set_tile(monkeypatch, sys.maxsize)                # one N x N block: the reference
     ref = _logits(model, corr)
     _set_tile(monkeypatch, 600 * 16)                   # 16 query rows per block
+    blocked = _logits(model, corr)
+    monkeypatch.setattr(sparse, 'MAX_DENSITY', 0.35)   # the default: sparse where it pays
+    with torch.no_grad():
+        assert sparse.sparse_compatibility(spatial_compatibility(
+            corr[..., :3], corr[..., 3:], model.config.sigma_d)) is not None
     fast = _logits(model, corr)
     ref_err = float((ref - exact).abs().max())
-    assert float((fast - exact).abs().max()) <= 3.0 * ref_err + 1e-5
-    assert float((fast - ref).abs().max()) <= 5e-4 * float(ref.abs().max())
+    for got in (blocked, fast):
+        assert float((got - exact).abs().max()) <= 3.0 * ref_err + 1e-5
+        assert float((got - ref).abs().max()) <= 5e-4 * float(ref.abs().max())
     # the pipeline's own M_sc (built from the raw, uncentred pairs) is reused as is
     m_sc = spatial_compatibility(corr[..., :3], corr[..., 3:], model.config.sigma_d)
     piped = _logits(model, corr, m_sc)

@@ -8,7 +8,8 @@ import torch
 from torch import Tensor, nn
 
 from .layers import (IN_EPS, ChannelAttention, Conv1x1, PreActBlock, SpatialAttention,
-                     attention, channel_shuffle)
+                     attention, channel_shuffle, instance_batch_norm)
+from .sparse import SparseCompatibility
 
 
 class GDFA(nn.Module):
@@ -55,12 +56,19 @@ class SCNonLocal(nn.Module):
         self.sa = SpatialAttention()
         self.scale = 1.0 / math.sqrt(channels)
 
-    def forward(self, f: Tensor, m_sc: Tensor) -> Tensor:
+    def forward(self, f: Tensor, m_sc: Tensor | SparseCompatibility) -> Tensor:
         q, k, v = self.q(f) * self.scale, self.k(f), self.v(f)        # (B, C, N)
-        msg = self.mlp(attention(q, k, v, m_sc))                       # (B, C, N)
+        msg = self._mlp(attention(q, k, v, m_sc))                      # (B, C, N)
         msg = self.ca(msg) * msg
         msg = self.sa(msg) * msg
         return f + msg
+
+    def _mlp(self, x: Tensor) -> Tensor:
+        """self.mlp, with each IN -> BN pair fused in eval mode (instance_batch_norm)."""
+        conv1, in1, bn1, _, conv2, in2, bn2, _, conv3 = self.mlp
+        x = torch.relu(instance_batch_norm(conv1(x), in1, bn1))
+        x = torch.relu(instance_batch_norm(conv2(x), in2, bn2))
+        return conv3(x)
 
 
 class ContextualEmbedding(nn.Module):
@@ -76,7 +84,7 @@ class ContextualEmbedding(nn.Module):
         self.ca = ChannelAttention(channels, reduction)   # one pair shared by all layers
         self.sa = SpatialAttention()
 
-    def forward(self, x: Tensor, m_sc: Tensor) -> Tensor:
+    def forward(self, x: Tensor, m_sc: Tensor | SparseCompatibility) -> Tensor:
         f = self.stem(x)
         for gdfa, nonlocal_layer in zip(self.gdfa, self.nonlocal_layers):
             m = gdfa(f)

@@ -15,6 +15,7 @@ from .embedding import ContextualEmbedding
 from .gfa import GFABlock
 from .layers import ClassificationHead, Conv1x1, spatial_consistency
 from .oi import OIBlock
+from .sparse import sparse_compatibility
 
 
 def centre_halves(corr: Tensor) -> tuple[Tensor, Tensor]:
@@ -59,7 +60,10 @@ class GPINet(nn.Module):
         x = torch.cat([src, tgt], dim=-1).transpose(1, 2)             # (B, 6, N)
         if m_sc is None:
             m_sc = spatial_consistency(src, tgt, self.config.sigma_d)  # (B, N, N)
-        f1 = self.embedding(x, m_sc)
+        # At inference the attention masks take M_sc's sparse form when it pays (built once).
+        sparse = sparse_compatibility(m_sc)
+        mask = m_sc if sparse is None else sparse
+        f1 = self.embedding(x, mask)
         if self.config.num_passes == 1:
             f = self._post(f1)
             logits = self.head(f)
@@ -68,7 +72,7 @@ class GPINet(nn.Module):
         logits1 = self.head(f1)
         residuals = self._pass1_residuals(src, tgt, logits1, f1, m_sc)  # (B, N), detached
         x2 = self.guide(torch.cat([x, residuals.unsqueeze(1)], dim=1))
-        f2 = self._post(self.embedding(x2, m_sc))
+        f2 = self._post(self.embedding(x2, mask))
         return {'logits': self.head(f2), 'logits1': logits1, 'feats': self._norm(f2),
                 'residuals': residuals}
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+
+from .sparse import SparseCompatibility, sparse_attention
 
 IN_EPS = 1e-3   # InstanceNorm eps used throughout PG-Net / GPI-Net
 
@@ -36,6 +39,16 @@ def channel_stats(x: Tensor, dim: int) -> tuple[Tensor, Tensor]:
     return mean, torch.sqrt(var + 1e-6)
 
 
+def instance_batch_norm(x: Tensor, inorm: nn.InstanceNorm1d, bn: nn.BatchNorm1d) -> Tensor:
+    """bn(inorm(x)) for a non-affine IN; in eval mode one pass, BN's running statistics
+    folded into the IN's affine (same result, one N-sized pass and kernel fewer)."""
+    if bn.training or inorm.affine or bn.running_var is None:
+        return bn(inorm(x))
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+    return F.instance_norm(x, weight=scale, bias=bn.bias - bn.running_mean * scale,
+                           eps=inorm.eps)
+
+
 class PreActBlock(nn.Module):
     """IN -> BN -> ReLU -> 1x1 Conv: (B, c_in, N) -> (B, c_out, N)."""
 
@@ -46,7 +59,7 @@ class PreActBlock(nn.Module):
         self.conv = Conv1x1(c_in, c_out)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.conv(torch.relu(self.bn(self.inorm(x))))
+        return self.conv(torch.relu(instance_batch_norm(x, self.inorm, self.bn)))
 
 
 class ChannelAttention(nn.Module):
@@ -113,12 +126,16 @@ def _block_rows(q: Tensor) -> int:
     return max(1, min(n, ATTENTION_TILE // (b * n)))
 
 
-def attention(q: Tensor, k: Tensor, v: Tensor, m_sc: Tensor | None = None) -> Tensor:
+def attention(q: Tensor, k: Tensor, v: Tensor,
+              m_sc: Tensor | SparseCompatibility | None = None) -> Tensor:
     """msg_i = sum_j A[i, j] v_j with A = softmax_j(M[i, j] * q_i . k_j): (B, C, N).
 
-    q, k, v (B, C, N) (scale q for a temperature); m_sc (B, N, N) or None (no mask). Rows of
-    A are independent, so blocks of them give the one-shot result without an N x N tensor.
+    q, k, v (B, C, N) (scale q for a temperature); m_sc (B, N, N), its sparse form (exact,
+    see sparse.py) or None (no mask). Rows of A are independent, so blocks of them give the
+    one-shot result without an N x N tensor.
     """
+    if isinstance(m_sc, SparseCompatibility):
+        return sparse_attention(q, k, v, m_sc)
     qt, vt = q.transpose(1, 2), v.transpose(1, 2)                     # (B, N, C)
     step, out = _block_rows(q), []
     for s in range(0, qt.shape[1], step):

@@ -1,0 +1,84 @@
+"""Exact attention under a sparse spatial-consistency mask (inference only).
+
+SCNonLocal's logits are M_sc[i, j] * q_i . k_j, and M_sc = max(0, 1 - (d_s - d_t)^2 /
+sigma_d^2) is zero for every pair that is not length-consistent: 2% of the N x N entries on
+outdoor LiDAR correspondences, 11% indoor (bundled pairs, profile budgets). Where M_sc = 0 the
+logit is exactly 0, so with S_i the nonzero columns of row i and m_i a shift,
+
+    sum_j exp(l_ij - m_i) v_j = sum_{j in S_i} (exp(l_ij - m_i) - exp(-m_i)) v_j
+                                + exp(-m_i) sum_j v_j
+
+and likewise for the softmax denominator (v_j = 1). One sparse matrix W of those weights gives
+the dense result with O(nnz C) work: logits by sampled matmul on the mask's pattern, W @ [v | 1]
+by sparse-dense matmul. Same numbers as the dense path to float rounding; no retraining.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import warnings
+
+import torch
+from torch import Tensor
+
+# Above this share of nonzeros the blocked dense computation is as fast (measured with
+# benchmarks/bench_model.py: the sparse path costs about 0.45x dense at 11%, and the
+# pattern's extraction is paid once per forward).
+MAX_DENSITY = 0.35
+
+
+@dataclass
+class SparseCompatibility:
+    """M_sc (B, N, N) together with its nonzero pattern as one CSR matrix per batch element."""
+
+    dense: Tensor                 # (B, N, N), still used by the NSM and shape checks
+    csr: list[Tensor]             # B sparse CSR (N, N) holding M_sc's nonzero values
+    rows: list[Tensor]            # B (nnz,) row index of every stored value
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.dense.shape
+
+
+def sparse_compatibility(m_sc: Tensor,
+                         max_density: float | None = None) -> SparseCompatibility | None:
+    """The sparse form of m_sc (B, N, N), or None when it is denser than max_density
+    (default MAX_DENSITY) or autograd is recording (training keeps the dense path, whose
+    backward is standard)."""
+    max_density = MAX_DENSITY if max_density is None else max_density
+    if torch.is_grad_enabled() or m_sc.is_cuda or max_density <= 0:
+        return None
+    b, n, _ = m_sc.shape
+    csr, rows = [], []
+    for m in m_sc:
+        flat = m.reshape(-1).gt(0).nonzero().squeeze(1)                # row-major order
+        if flat.numel() > max_density * n * n:
+            return None
+        row = torch.div(flat, n, rounding_mode='floor')
+        crow = torch.zeros(n + 1, dtype=torch.int64)
+        torch.cumsum(torch.bincount(row, minlength=n), 0, out=crow[1:])
+        values = m.reshape(-1).take(flat)
+        with warnings.catch_warnings():    # "sparse CSR support is in beta": we use the core ops
+            warnings.simplefilter('ignore', UserWarning)
+            csr.append(torch.sparse_csr_tensor(crow, flat - row * n, values, (n, n)))
+        rows.append(row)
+    return SparseCompatibility(m_sc, csr, rows)
+
+
+def sparse_attention(q: Tensor, k: Tensor, v: Tensor, mask: SparseCompatibility) -> Tensor:
+    """layers.attention's result for q, k, v (B, C, N) masked by mask's M_sc: (B, C, N)."""
+    b, c, n = q.shape
+    out = []
+    for i in range(b):
+        m, row = mask.csr[i], mask.rows[i]
+        qk = torch.sparse.sampled_addmm(m, q[i].t().contiguous(), k[i].contiguous(), beta=0.0)
+        logits = qk.values().mul_(m.values())                              # l_ij on S_i
+        # Shift m_i = max(0, max_S l_ij): every exp <= 1; the 0 covers the masked-out logits.
+        shift = torch.zeros(n, dtype=q.dtype).scatter_reduce_(0, row, logits, 'amax')
+        base = torch.exp(-shift)                                           # exp(0 - m_i)
+        w = torch.exp(logits.sub_(shift.index_select(0, row))).sub_(base.index_select(0, row))
+        weights = torch.sparse_csr_tensor(m.crow_indices(), m.col_indices(), w, (n, n))
+        vt = torch.cat([v[i].t(), torch.ones(n, 1, dtype=v.dtype)], dim=1)  # (N, C + 1)
+        acc = torch.sparse.mm(weights, vt).addr_(base, vt.sum(dim=0))      # num | den
+        out.append((acc[:, :c] / acc[:, c:]).t())
+    return torch.stack(out)
