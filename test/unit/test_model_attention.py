@@ -32,29 +32,45 @@ def _set_tile(monkeypatch, tile: int) -> None:
     monkeypatch.setattr(sparse, 'MAX_DENSITY', 0.0)    # the dense path only
 
 
-def _sparse_mask(B: int, N: int, density: float, seed: int = 0) -> torch.Tensor:
+def _sparse_mask(B: int, N: int, density: float, full_row: bool = False,
+                 seed: int = 0) -> torch.Tensor:
     """Non-negative (B, N, N) with about `density` nonzeros, 1 on the diagonal as in M_sc;
-    row 0 fully nonzero, row 1 only its diagonal (the two extremes of a row's pattern)."""
+    row 1 only its diagonal, row 0 fully nonzero if full_row (the extremes of a row)."""
     g = torch.Generator().manual_seed(seed)
     m = torch.rand(B, N, N, generator=g)
     m = m * (torch.rand(B, N, N, generator=g) < density)
-    m[:, 0] = torch.rand(B, N, generator=g) + 0.1
+    if full_row:
+        m[:, 0] = torch.rand(B, N, generator=g) + 0.1
     m[:, 1] = 0.0
     m[:, torch.arange(N), torch.arange(N)] = 1.0
     return m
 
 
-def test_sparse_attention_equals_the_formula():
+@pytest.mark.parametrize('scale, full_row', [(1.0, False), (1.0, True), (12.0, False)])
+def test_sparse_attention_equals_the_formula(scale, full_row):
+    """Both weightings: unshifted (small logits, rows at most half nonzero) and shifted by the
+    row maximum (a fully nonzero row, or logits beyond exp's safe range)."""
     B, C, N = 2, 8, 60
-    q, k, v = (3.0 * torch.randn(B, C, N) for _ in range(3))   # large logits: shift matters
-    m = _sparse_mask(B, N, 0.15)
-    expected = v @ torch.softmax(q.transpose(1, 2) @ k * m, dim=-1).transpose(1, 2)
+    q, k, v = (scale * torch.randn(B, C, N) for _ in range(3))
+    m = _sparse_mask(B, N, 0.15, full_row)
+    logits = q.transpose(1, 2) @ k * m
+    expected = v @ torch.softmax(logits, dim=-1).transpose(1, 2)
     with torch.no_grad():
         mask = sparse.sparse_compatibility(m)
         assert mask is not None and mask.shape == m.shape
         assert mask.csr[1].values().numel() == int((m[1] > 0).sum())
+        shifted = full_row or float(logits.max()) > sparse.UNSHIFTED_MAX_LOGIT
+        assert (max(mask.max_row) > sparse.UNSHIFTED_MAX_ROW_SHARE * N) == full_row
+        assert shifted == (scale > 1.0 or full_row)
         got = layers.attention(q, k, v, mask)
     assert torch.allclose(got, expected, atol=1e-5, rtol=1e-4)
+
+
+def test_sparse_attention_of_an_empty_mask_is_the_mean():
+    q, k, v = (torch.randn(1, 4, 30) for _ in range(3))
+    with torch.no_grad():
+        got = layers.attention(q, k, v, sparse.sparse_compatibility(torch.zeros(1, 30, 30)))
+    assert torch.allclose(got, v.mean(dim=2, keepdim=True).expand_as(v), atol=1e-6)
 
 
 def test_sparse_form_only_when_it_pays_and_without_autograd():
