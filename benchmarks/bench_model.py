@@ -133,8 +133,8 @@ def main(argv: list[str] | None = None) -> None:
         params = sum(p.numel() for p in model.parameters())
         rows = [[] for _ in MODES]
         for n in args.sizes:
-            for row, ms in zip(rows, time_modes(model, synthetic_corr(n, args.inlier_ratio), args.repeats,
-                                                args.cpu_time)):
+            corr = synthetic_corr(n, args.inlier_ratio)
+            for row, ms in zip(rows, time_modes(model, corr, args.repeats, args.cpu_time)):
                 row.append(ms)
         for mode, row in zip(MODES, rows):
             print(f'{name:24s} {mode:10s} {params:8d} ' + ' '.join(f'{ms:8.1f}' for ms in row),
