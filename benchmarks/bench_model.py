@@ -128,6 +128,14 @@ def main(argv: list[str] | None = None) -> None:
           f'{what} of {args.repeats}), inlier ratio {args.inlier_ratio:g}')
     print(f'{"variant":24s} {"mode":10s} {"params":>8s} '
           + ' '.join(f'{f"N={n}":>8s}' for n in args.sizes))
+    with torch.inference_mode():
+        shares = []
+        for n in args.sizes:
+            corr = synthetic_corr(n, args.inlier_ratio)
+            m_sc = spatial_compatibility(corr[..., :3], corr[..., 3:], 0.6)
+            shares.append(f'N={n} {100.0 * float((m_sc > 0).float().mean()):.1f}%')
+    print('M_sc nonzeros at sigma_d 0.6 m (the sparse attention pays below '
+          f'{100 * sparse.MAX_DENSITY:.0f}%): ' + ', '.join(shares))
     for name in names:
         model = GPINet(VARIANTS[name]).eval()
         params = sum(p.numel() for p in model.parameters())
