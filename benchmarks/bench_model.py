@@ -126,8 +126,6 @@ def main(argv: list[str] | None = None) -> None:
     what = 'CPU time' if args.cpu_time else 'wall time'
     print(f'torch {torch.__version__}, {args.threads} threads, ms per score() call (minimum '
           f'{what} of {args.repeats}), inlier ratio {args.inlier_ratio:g}')
-    print(f'{"variant":24s} {"mode":10s} {"params":>8s} '
-          + ' '.join(f'{f"N={n}":>8s}' for n in args.sizes))
     with torch.inference_mode():
         shares = []
         for n in args.sizes:
@@ -136,6 +134,8 @@ def main(argv: list[str] | None = None) -> None:
             shares.append(f'N={n} {100.0 * float((m_sc > 0).float().mean()):.1f}%')
     print('M_sc nonzeros at sigma_d 0.6 m (the sparse attention pays below '
           f'{100 * sparse.MAX_DENSITY:.0f}%): ' + ', '.join(shares))
+    print(f'{"variant":24s} {"mode":10s} {"params":>8s} '
+          + ' '.join(f'{f"N={n}":>8s}' for n in args.sizes))
     for name in names:
         model = GPINet(VARIANTS[name]).eval()
         params = sum(p.numel() for p in model.parameters())
