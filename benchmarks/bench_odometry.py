@@ -166,10 +166,11 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
     node_args = argparse.Namespace(module=args.module, timeout=120.0, period=0.1, log=args.log)
     in_node: dict = {}
     paths: dict = {}
+    node_stages: dict = {}
     runs, lats, code = run_node(node_args, [xyz_to_cloud(s, 'velodyne') for s in scans],
                                 share_path('config', 'odometry.yaml'), repeats=args.repeats,
                                 overrides=overrides, in_node=in_node, paths=paths,
-                                after_scan=kiss_step)
+                                after_scan=kiss_step, stages=node_stages)
     node_times = [v for lat in lats for k, v in lat.items() if k > 0]
     node_errs = []
     for r in runs:
@@ -240,6 +241,14 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
                     stages.setdefault(k, []).append(v)
     rows.append('library, tracked scans, median ms per stage: ' + ', '.join(
         f'{k} {np.median(v):.1f}' for k, v in stages.items()))
+    in_stages: dict = {}                # the same stages inside the node (its /diagnostics)
+    for key, values in node_stages.items():
+        if paths.get(key) == 'track':
+            for k, v in values.items():
+                in_stages.setdefault(k, []).append(v)
+    if in_stages:
+        rows.append('register_node, tracked scans, median ms per stage: ' + ', '.join(
+            f'{k} {np.median(v):.1f}' for k, v in in_stages.items()))
     return rows, med, kiss_med, node_ok, code
 
 

@@ -52,7 +52,7 @@ def _icp_baseline(scans: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
 def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int = 1,
              overrides: dict | None = None, in_node: dict | None = None,
              paths: dict | None = None,
-             after_scan: Any = None) -> tuple[list[dict], list[dict], int]:
+             after_scan: Any = None, stages: dict | None = None) -> tuple[list[dict], list[dict], int]:
     """Play the clouds through the node ``repeats`` times (reset service in between);
     ``overrides`` are extra ``-p name:=value`` parameters.
 
@@ -60,6 +60,7 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
     ``in_node``, when given, receives {(repeat, scan): s} of the node's own latency (callback
     to publish, from /diagnostics), so that the transport's share can be told apart;
     ``paths``, when given, {(repeat, scan): odometry path} (track / global / recovered ...);
+    ``stages``, when given, {(repeat, scan): {stage: ms}}, the node's time_*_ms values;
     ``after_scan(repeat, scan)``, when given, runs after each scan's answer, while the node is
     idle (a benchmark times a peer on the same scan, under the same machine load).
     """
@@ -86,6 +87,7 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
     probe = rclpy.create_node('gpinet_demo_probe')
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     poses, failures, node_latency, node_path, sent = {}, {}, {}, {}, []
+    node_stages: dict = {}
     pub = probe.create_publisher(PointCloud2, 'points', reliable)
     probe.create_subscription(Odometry, 'odometry', lambda m: poses.setdefault(
         stamp_to_ns(m.header.stamp), (time.monotonic(), transform_to_matrix(m.pose.pose))),
@@ -98,6 +100,10 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
                 node_latency[int(values['stamp_ns'])] = float(values['latency_ms']) / 1e3
             if 'odometry_path' in values and 'stamp_ns' in values:
                 node_path[int(values['stamp_ns'])] = values['odometry_path']
+                node_stages[int(values['stamp_ns'])] = {
+                    k[5:-3] if k.startswith('time_') else k[:-3]: float(v)
+                    for k, v in values.items()
+                    if k.startswith('time_') and k.endswith('_ms') or k == 'latency_ms'}
             if (s.name.startswith('gpinet_register') and s.level != DiagnosticStatus.OK
                     and any(w in s.message for w in ('nothing published', 'skipped', 'error'))):
                 failures[time.monotonic()] = s.message
@@ -146,6 +152,8 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
             in_node.update({(r, i): node_latency[st] for r, i, st in sent if st in node_latency})
         if paths is not None:
             paths.update({(r, i): node_path[st] for r, i, st in sent if st in node_path})
+        if stages is not None:
+            stages.update({(r, i): node_stages[st] for r, i, st in sent if st in node_stages})
     finally:
         probe.destroy_node()
         rclpy.try_shutdown()

@@ -16,16 +16,17 @@ def constraint_score(points: np.ndarray, normals: np.ndarray) -> float:
     """min over {translation, rotation} of lambda_min / lambda_max; 0 for < 10 points."""
     if len(points) < 10:
         return 0.0
-    n = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    n = normals / np.maximum(np.sqrt(np.einsum('ij,ij->i', normals, normals)), 1e-12)[:, None]
     p = points - points.mean(axis=0)
-    extent = np.sqrt((p ** 2).sum(axis=1).mean())
+    scatter = p.T @ p / len(p)                  # (3, 3); its trace is the squared extent
+    extent = np.sqrt(np.trace(scatter))
     if not np.isfinite(extent) or extent < 1e-9:
         return 0.0
     # Collinear points: their normals are arbitrary, so judge the layout itself first.
-    spread = np.linalg.eigvalsh(np.cov(p.T))
+    spread = np.linalg.eigvalsh(scatter)
     if spread[1] / max(spread[2], 1e-12) < 1e-3:
         return 0.0
-    m = np.cross(p / extent, n)
+    m = np.cross(p, n) / extent
     ratios = []
     for A in (n, m):
         eig = np.linalg.eigvalsh(A.T @ A)

@@ -91,6 +91,20 @@ def cloud_to_array(msg: PointCloud2, names: Sequence[str] = _XYZ,
     return np.ndarray((height, width), dtype, buffer=buf, strides=(row_step, point_step))
 
 
+def _packed_xyz(view: np.ndarray) -> np.ndarray | None:
+    """(height, width, 3) view of x, y, z when they are scalars of one dtype at consecutive
+    offsets (every common driver layout), else None. Reading the three axes as one strided
+    block is about 10x faster than three structured-field reads of a 120k-point scan."""
+    fields = [view.dtype.fields[name] for name in _XYZ]
+    base = fields[0][0]
+    if base.subdtype is not None or any(f[0] != base for f in fields) or any(
+            f[1] != fields[0][1] + i * base.itemsize for i, f in enumerate(fields)):
+        return None
+    x = view['x']                               # aliases the buffer at x's offset
+    return np.lib.stride_tricks.as_strided(x, x.shape + (3,), x.strides + (base.itemsize,),
+                                           writeable=False)
+
+
 def cloud_to_xyz(msg: PointCloud2, skip_nonfinite: bool = True, dtype: type = np.float64,
                  max_points: int = 0) -> np.ndarray:
     """(N, 3) array of a cloud's x, y, z (float32 or float64, any byte order, organized or not).
@@ -101,14 +115,19 @@ def cloud_to_xyz(msg: PointCloud2, skip_nonfinite: bool = True, dtype: type = np
     n = int(msg.width) * int(msg.height)
     if max_points and n > max_points:
         raise ValueError(f'cloud has {n} points, more than the limit of {max_points}')
-    view = cloud_to_array(msg, _XYZ).reshape(-1)
-    out = np.empty((view.shape[0], 3), dtype)
-    for i, name in enumerate(_XYZ):
-        out[:, i] = view[name]                  # one strided read per axis, byte swap included
+    view = cloud_to_array(msg, _XYZ)
+    packed = _packed_xyz(view)
+    if packed is not None:                      # x y z adjacent: one strided (N, 3) read
+        out = packed.reshape(-1, 3).astype(dtype)
+    else:
+        view = view.reshape(-1)
+        out = np.empty((view.shape[0], 3), dtype)
+        for i, name in enumerate(_XYZ):
+            out[:, i] = view[name]              # one strided read per axis, byte swap included
     if skip_nonfinite:
-        keep = np.isfinite(out).all(axis=1)
-        if not keep.all():
-            out = out[keep]
+        finite = np.isfinite(out)
+        if not finite.all():                    # (a row-wise all(axis=1) costs 10x more)
+            out = out.compress(finite[:, 0] & finite[:, 1] & finite[:, 2], axis=0)
     return out
 
 
