@@ -6,14 +6,16 @@
 1. KITTI clip (6 scans): register_node (odometry mode, config/odometry.yaml) in its own process,
    the clip played into it over DDS one scan at a time; latency = publish -> odometry received
    (the per-scan cost, not a queueing delay), with the path that served each scan (track /
-   global / recovered); KISS-ICP is timed on each scan right after the node's answer, so both
-   see the same machine load. Then, scan by scan in lockstep in this process:
-   core.odometry.OdometryEstimator (the library, same config), KISS-ICP (frame-to-local-map,
-   deskew off: the clip has no per-point times) and small_gicp GICP / point-to-plane
-   frame-to-frame (0.3 m voxels), and the library's per-stage times on tracked scans. Errors:
-   worst pair against the clip's reference poses (careful ICP, good to about 0.1 m; not ground
-   truth). The first scan
-   of each run only sets the origin and is left out of the times.
+   global / recovered); KISS-ICP is timed on each scan right after the node's answer and its
+   /diagnostics, so both see the same machine load. Then, scan by scan in lockstep in this
+   process: core.odometry.OdometryEstimator (the library, same config), KISS-ICP
+   (frame-to-local-map, deskew off: the clip has no per-point times) and small_gicp GICP /
+   point-to-plane frame-to-frame (0.3 m voxels), and the library's per-stage times on tracked
+   scans beside the node's own (from its /diagnostics). The library's times are update() +
+   prepare_next(), the whole per-scan cost; the node runs prepare_next() after publishing the
+   pose, so its latency does not include it (KISS-ICP is timed after the node is done).
+   Errors: worst pair against the clip's reference poses (careful ICP, good to about 0.1 m; not
+   ground truth). The first scan of each run only sets the origin and is left out of the times.
 2. MulRan KAIST03, 21 keyframes (~1.2 m apart, 24 m): the library, KISS-ICP and small_gicp GICP
    against the SLAM reference poses (pair j -> j-1 = inv(P_{j-1}) P_j; SC-A-LOAM's pose graph,
    not ground truth); end drift = error of the last keyframe in the first one's frame, in % of
@@ -85,6 +87,7 @@ def _library(config, scans: list[np.ndarray], stamps: list[float] | None = None)
     for i, s in enumerate(scans):
         t0 = time.perf_counter()
         step = odo.update(s, None if stamps is None else stamps[i])
+        odo.prepare_next()          # the whole per-scan cost (the node does it after publishing)
         times.append(time.perf_counter() - t0)
         poses.append(step.pose if step.accepted else None)
         paths.append(step.path)
@@ -198,6 +201,7 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
         for i, s in enumerate(scans):
             t0 = time.perf_counter()
             step = odo.update(s, 0.1 * i)
+            odo.prepare_next()
             t1 = time.perf_counter()
             kodo.register_frame(s, np.zeros(len(s)))
             t2 = time.perf_counter()
@@ -236,8 +240,9 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
         odo = OdometryEstimator(Registrator(config))
         for i, s in enumerate(scans):
             step = odo.update(s, 0.1 * i)
+            prepare_ms = odo.prepare_next()
             if step.path == 'track':
-                for k, v in step.timings_ms.items():
+                for k, v in dict(step.timings_ms, prepare_next=prepare_ms).items():
                     stages.setdefault(k, []).append(v)
     rows.append('library, tracked scans, median ms per stage: ' + ', '.join(
         f'{k} {np.median(v):.1f}' for k, v in stages.items()))

@@ -51,8 +51,8 @@ def _icp_baseline(scans: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
 
 def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int = 1,
              overrides: dict | None = None, in_node: dict | None = None,
-             paths: dict | None = None,
-             after_scan: Any = None, stages: dict | None = None) -> tuple[list[dict], list[dict], int]:
+             paths: dict | None = None, after_scan: Any = None,
+             stages: dict | None = None) -> tuple[list[dict], list[dict], int]:
     """Play the clouds through the node ``repeats`` times (reset service in between);
     ``overrides`` are extra ``-p name:=value`` parameters.
 
@@ -134,10 +134,16 @@ def run_node(args: argparse.Namespace, clouds: list, params: Path, repeats: int 
                 while stamp not in poses and time.monotonic() < deadline:
                     if any(t > t_sent for t in failures):
                         break
-                    rclpy.spin_once(probe, timeout_sec=0.01)
+                    # returns as soon as the answer (or a failure report) arrives; a short
+                    # timeout would only poll, and each rclpy spin_once costs ~0.5 ms of CPU
+                    # taken from the node being timed (2 cores, the node runs 2 threads)
+                    rclpy.spin_once(probe, timeout_sec=0.1)
                 if stamp in poses:
                     result[i] = poses[stamp][1]
                     latencies[i] = poses[stamp][0] - t_sent
+                    end = time.monotonic() + 1.0    # its /diagnostics: the node is done with it
+                    while stamp not in node_latency and time.monotonic() < end:
+                        rclpy.spin_once(probe, timeout_sec=0.1)
                 else:
                     why = [m for t, m in failures.items() if t > t_sent] or ['no odometry in time']
                     print(f'scan {i}: no odometry ({why[-1]})')

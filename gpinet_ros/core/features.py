@@ -65,6 +65,17 @@ class CloudFeatures:
             known[todo] = off_plane > 0.15 * np.maximum(spread, 1e-12)
         return known[rows] > 0
 
+    def range_image(self, bin_deg: float) -> np.ndarray:
+        """The cloud's coarse range image (verification.range_image), built on first use and
+        kept with the cloud: the free-space test of every pose against this cloud as the
+        target reads it (odometry builds it ahead, OdometryEstimator.prepare_next)."""
+        from .verification import range_image
+
+        images = self.__dict__.setdefault('_range_images', {})
+        if bin_deg not in images:
+            images[bin_deg] = range_image(self.points, bin_deg)
+        return images[bin_deg]
+
 
 def sample_keypoints(num_points: int, budget: int, seed: int) -> np.ndarray:
     """Uniform random subset (sorted) of at most `budget` rows, deterministic per cloud size."""
@@ -112,7 +123,7 @@ def add_fpfh(cloud: CloudFeatures, config: GPINetConfig) -> CloudFeatures:
                                config)
     timings = dict(cloud.timings_ms, fpfh=1e3 * (time.perf_counter() - t0))
     out = CloudFeatures(cloud.points, cloud.normals, keypoints, desc, timings, cloud.icp)
-    for name in ('constraint', '_structure'):            # same cloud, same values
+    for name in ('constraint', '_structure', '_range_images'):     # same cloud, same values
         if name in cloud.__dict__:
             out.__dict__[name] = cloud.__dict__[name]
     return out
@@ -144,7 +155,7 @@ def with_keypoints(f: CloudFeatures, budget: int, config: GPINetConfig) -> Cloud
     keypoints, desc = describe(f.points, f.normals, budget, config)
     out = CloudFeatures(f.points, f.normals, keypoints, desc,
                         {'fpfh': 1e3 * (time.perf_counter() - t0)}, f.icp)
-    for name in ('constraint', '_structure'):            # same cloud, same values
+    for name in ('constraint', '_structure', '_range_images'):     # same cloud, same values
         if name in f.__dict__:
             out.__dict__[name] = f.__dict__[name]
     return out

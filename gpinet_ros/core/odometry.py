@@ -201,6 +201,23 @@ class OdometryEstimator:
                           'the next scan is tried against the last accepted one', timings,
                           t_start, result=outcome.result, verification=outcome.verification)
 
+    def prepare_next(self) -> float:
+        """Build now what tracking the next scan reads from the last accepted one (its VGICP
+        voxel map, its range image for the free-space test), which update() otherwise builds
+        on first use; returns the milliseconds spent. The node calls it after publishing a
+        pose, so that this work is off the next scan's latency (the per-scan cost is the
+        same)."""
+        prev = self._previous
+        if prev is None:
+            return 0.0
+        t0 = time.perf_counter()
+        cfg = self.config
+        if self._map is None and cfg.odometry.track:
+            prev.icp.voxel_map(cfg.refine.voxel_resolution)
+        if cfg.acceptance.free_space:
+            prev.range_image(cfg.acceptance.free_space_bin_deg)
+        return 1e3 * (time.perf_counter() - t0)
+
     # --- decisions ------------------------------------------------------------------------------
     def _why_global(self, dt: float | None) -> str:
         """'' when tracking may be tried, else why the global step runs first."""

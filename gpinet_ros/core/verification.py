@@ -88,26 +88,36 @@ def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: 
             'overlap_structure': ov_struct, 's_matched': int(s_close.sum()), 's_tight': s_tight}
 
 
-def free_space_violation(src_in_tgt: np.ndarray, tgt_points: np.ndarray, bin_deg: float,
-                         margin: float) -> tuple[float, int]:
-    """Share of source points (already in the target frame) that lie in front of the nearest
-    surface the target sensor saw in their direction (a coarse range image of the target
-    around its origin, min range per bin of bin_deg x bin_deg), by more than `margin` plus 5%
-    of the range. Returns (share, number of source points in occupied bins)."""
-    def bins(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = np.linalg.norm(p, axis=1)
-        az = np.degrees(np.arctan2(p[:, 1], p[:, 0])) + 180.0
-        el = np.degrees(np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1.0, 1.0))) + 90.0
-        cols = int(math.ceil(360.0 / bin_deg))
-        b = (np.minimum(el // bin_deg, 180.0 / bin_deg - 1) * cols
-             + np.minimum(az // bin_deg, cols - 1)).astype(np.int64)
-        return b, r
+def _range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(bin index, range) of points around their frame's origin, bins of bin_deg x bin_deg
+    in azimuth and elevation."""
+    r = np.linalg.norm(p, axis=1)
+    az = np.degrees(np.arctan2(p[:, 1], p[:, 0])) + 180.0
+    el = np.degrees(np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1.0, 1.0))) + 90.0
+    cols = int(math.ceil(360.0 / bin_deg))
+    b = (np.minimum(el // bin_deg, 180.0 / bin_deg - 1) * cols
+         + np.minimum(az // bin_deg, cols - 1)).astype(np.int64)
+    return b, r
 
-    b_t, r_t = bins(tgt_points)
-    size = int(math.ceil(360.0 / bin_deg) * math.ceil(180.0 / bin_deg))
-    image = np.full(size, np.inf)
-    np.minimum.at(image, b_t, r_t)
-    b_s, r_s = bins(src_in_tgt)
+
+def range_image(points: np.ndarray, bin_deg: float) -> np.ndarray:
+    """Coarse range image of a cloud around its sensor origin: the minimum range per
+    bin_deg x bin_deg bin (inf where the sensor saw nothing), flattened."""
+    b, r = _range_bins(points, bin_deg)
+    image = np.full(int(math.ceil(360.0 / bin_deg) * math.ceil(180.0 / bin_deg)), np.inf)
+    np.minimum.at(image, b, r)
+    return image
+
+
+def free_space_violation(src_in_tgt: np.ndarray, tgt_points: np.ndarray | None, bin_deg: float,
+                         margin: float, image: np.ndarray | None = None) -> tuple[float, int]:
+    """Share of source points (already in the target frame) that lie in front of the nearest
+    surface the target sensor saw in their direction (the target's range_image, given or
+    built from tgt_points), by more than `margin` plus 5% of the range. Returns (share,
+    number of source points in occupied bins)."""
+    if image is None:
+        image = range_image(tgt_points, bin_deg)
+    b_s, r_s = _range_bins(src_in_tgt, bin_deg)
     seen = image[b_s]
     occupied = np.isfinite(seen)
     tested = int(occupied.sum())
@@ -172,8 +182,9 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         'matched': float(matched),
     }
     if acc.free_space:
-        share, _ = free_space_violation(transform_points(T, src.points[rows_s]), tgt.points,
-                                        acc.free_space_bin_deg, 2.0 * radius)
+        share, _ = free_space_violation(transform_points(T, src.points[rows_s]), None,
+                                        acc.free_space_bin_deg, 2.0 * radius,
+                                        image=tgt.range_image(acc.free_space_bin_deg))
         m['free_space_violation'] = share
     conf = confidence_from(m, config.profile)
     m = {k: round(float(v), 4) for k, v in m.items()}

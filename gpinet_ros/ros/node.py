@@ -401,11 +401,10 @@ class GPINetNode(Node):
         self._count('processed')
         if job.generation != self._generation:
             return                                      # a reset came in meanwhile
-        values = odometry_values(step)
         if not step.accepted:
             self._count('failed')
             self._report('warn', f'registration failed, nothing published: {step.message}',
-                         convert_ms=convert_ms, values=values)
+                         convert_ms=convert_ms, values=odometry_values(step))
             return
         cfg = self._cfg
         child = cfg.base_frame or msg.header.frame_id
@@ -428,10 +427,13 @@ class GPINetNode(Node):
         if self._tf_pub is not None and cfg.publish_tf:
             tf = matrix_to_transform(pose, msg.header.stamp, cfg.odom_frame, child)
             self._tf_pub.publish(self._TFMessage(transforms=[tf]))
+        latency_ms = 1e3 * (time.monotonic() - job.received)
+        # the pose is out: now what the next scan needs from this one (voxel map, range image)
+        values = dict(odometry_values(step), time_prepare_next_ms=round(
+            self._odometry.prepare_next(), 1))
         self._count('published')
-        self._report('ok', step.message, convert_ms=convert_ms,
-                     latency_ms=1e3 * (time.monotonic() - job.received), log=False,
-                     values=values)
+        self._report('ok', step.message, convert_ms=convert_ms, latency_ms=latency_ms,
+                     log=False, values=values)
 
     # --- worker helpers --------------------------------------------------------------------------
     def _convert(self, msg: PointCloud2, what: str, limit: int) -> np.ndarray:

@@ -115,3 +115,36 @@ def test_structure_of_sampled_rows_matches_the_whole_cloud(kitti_scans):
     assert (a.__dict__['_structure'] >= 0).sum() == len(rows)     # only those rows paid
     whole = prepare_cloud(kitti_scans[0][0], cfg).structure
     assert np.array_equal(part, whole[rows]) and 0.05 < whole.mean() < 0.95
+
+
+def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(outdoor, kitti_scans):
+    scans, _ = kitti_scans
+    cfg = outdoor.config
+    lazy, ahead = OdometryEstimator(outdoor), OdometryEstimator(outdoor)
+    assert ahead.prepare_next() == 0.0                   # nothing accepted yet
+    for i, s in enumerate(scans[:4]):
+        a, b = lazy.update(s, 0.1 * i), ahead.update(s, 0.1 * i)
+        ahead.prepare_next()
+        prev = ahead._previous
+        assert cfg.refine.voxel_resolution in prev.icp.voxel_maps
+        assert cfg.acceptance.free_space_bin_deg in prev.__dict__['_range_images']
+        # the same decisions and poses (up to the thread-order noise of small_gicp's sums)
+        re, te = pose_errors(a.pose, b.pose)
+        assert a.path == b.path and re < 1e-3 and te < 1e-4, (i, a.path, re, te)
+        if b.verification is not None:
+            ma, mb = a.verification.measurements, b.verification.measurements
+            assert ma.keys() == mb.keys()
+            assert all(abs(ma[k] - mb[k]) <= 2e-3 * max(1.0, abs(ma[k])) for k in ma), (ma, mb)
+
+
+def test_free_space_from_a_cached_range_image_equals_the_direct_one(kitti_scans, rng):
+    from gpinet_ros.core.features import prepare_cloud
+    from gpinet_ros.core.verification import free_space_violation
+
+    cfg = profile_config('outdoor')
+    tgt = prepare_cloud(kitti_scans[0][1], cfg)
+    src = tgt.points[::5] + rng.normal(0.0, 0.5, (len(tgt.points[::5]), 3))
+    direct = free_space_violation(src, tgt.points, 1.0, 2.0)
+    cached = free_space_violation(src, None, 1.0, 2.0, image=tgt.range_image(1.0))
+    assert direct == cached and direct[1] > 0
+    assert tgt.range_image(1.0) is tgt.range_image(1.0)   # built once per cloud
