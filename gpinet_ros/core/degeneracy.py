@@ -5,6 +5,13 @@ about p x n. The spectra of sum(n n^T) and sum((p x n)(p x n)^T) tell which dire
 constrained: a plane leaves in-plane translation and rotation about its normal free, a corridor
 leaves translation along its axis free. The score is the smaller of the two eigenvalue ratios
 (smallest / largest), in [0, 1]; near 0 means some motion is unobservable.
+
+A fragment that shows only a floor and one wall (a dihedral) is degenerate too: translation
+along their common edge is free. The synthetic room/202 of the verification test split is
+one (constraint 0.006, source side): none of its 3561 points has a normal within 60 deg of the
+free direction, so the smallest eigenvalue (0.0033 per point) is normal noise; sliding the
+source along it by up to 0.4 m keeps the verifier's confidence at 0.98, and ICP started 5-40
+cm off along it does not come back. Its pose was right by chance; the veto is right.
 """
 
 from __future__ import annotations

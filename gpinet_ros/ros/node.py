@@ -50,7 +50,7 @@ from gpinet_ros.ros.conversions import (cloud_point_times, cloud_to_xyz, matrix_
                                         matrix_to_transform, stamp_to_ns, xyz_to_cloud)
 from gpinet_ros.ros.frames import BaseFromSensor
 from gpinet_ros.ros.handoff import GapDetector, LatestSlot, StampPairer
-from gpinet_ros.ros.markers import correspondence_markers
+from gpinet_ros.ros.markers import correspondence_markers, rejected_markers
 from gpinet_ros.ros.outputs import (diagnostics_array, fill_twist, odometry_values,
                                     transform_covariance)
 from gpinet_ros.ros.params import (apply_updates, cli_overrides, declare_config, params_files,
@@ -369,12 +369,18 @@ class GPINetNode(Node):
         result = self._registrator.register_features(src_f, tgt_f, reused_target=reused)
         src_frame, tgt_frame = src_msg.header.frame_id, tgt_msg.header.frame_id
         self._note_frames(src_frame, tgt_frame)
+        cfg = self._cfg
         if not self._accept(job, result, convert_ms):
+            if (cfg.markers.enabled and not result.success
+                    and job.generation == self._generation):
+                # nothing on `transform`; RViz shows the rejection in its own namespace
+                self._marker_pub.publish(rejected_markers(
+                    result.correspondences, result.transform, result.message, tgt_frame,
+                    src_msg.header.stamp, cfg.markers.max_lines, cfg.markers.line_width))
             return
         stamp = src_msg.header.stamp
         T = result.transform
         self._transform_pub.publish(matrix_to_transform(T, stamp, tgt_frame, src_frame))
-        cfg = self._cfg
         if cfg.markers.enabled:
             self._marker_pub.publish(correspondence_markers(
                 result.correspondences, result.inlier_mask, T, tgt_frame, stamp,

@@ -208,3 +208,48 @@ def test_aligned_points_advertised_only_while_enabled(pair_node):
     pair_node.spin_until(lambda: count('aligned_points') == 0, 10.0, 'aligned_points gone')
     set_aligned(True)
     pair_node.spin_until(lambda: count('aligned_points') == 1, 10.0, 'aligned_points back')
+
+
+def test_rejected_result_publishes_no_transform_and_markers_in_rejected_namespace(
+        pair_node, clouds):
+    """Issue 10: a rejected result publishes nothing on `transform`; its markers (reason and
+    correspondences under the rejected pose) go to namespace 'rejected' only, and the next
+    accepted result draws inliers/outliers again with no 'rejected' marker left."""
+    from gpinet_ros.ros.conversions import stamp_to_ns, xyz_to_cloud
+    from shapes import DEGENERATE
+    from visualization_msgs.msg import Marker
+
+    def markers_at(stamp):
+        return next((a for a in reversed(pair_node.markers) if a.markers[1:]
+                     and stamp_to_ns(a.markers[-1].header.stamp) == stamp), None)
+
+    plane = DEGENERATE['plane'](np.random.default_rng(7), n=8000, half=2.0)
+    start = len(pair_node.diags)
+    stamp = _send_pair(pair_node, xyz_to_cloud(plane + [0.3, 0.1, 0.0], 'cam_src'),
+                       xyz_to_cloud(plane, 'cam_tgt'))
+    values = pair_node.spin_until(lambda: _diag_after(
+        pair_node, start, lambda v: 'nothing published' in v['message']
+        and v.get('stamp_ns') == str(stamp)), RESULT_TIMEOUT, 'the rejection')
+    assert 'degenerate geometry' in values['message']
+    arr = pair_node.spin_until(lambda: markers_at(stamp), 10.0, 'rejected markers')
+    assert arr.markers[0].action == Marker.DELETEALL
+    assert {m.ns for m in arr.markers[1:]} == {'rejected'}
+    by_type = {m.type: m for m in arr.markers[1:]}
+    text = by_type[Marker.TEXT_VIEW_FACING]
+    assert text.text.startswith('rejected: ') and 'degenerate geometry' in text.text
+    for m in arr.markers[1:]:
+        assert m.header.frame_id == 'cam_tgt' and m.header.stamp.sec == stamp // 10 ** 9
+        assert m.color.a > 0 and m.pose.orientation.w == 1.0
+    if Marker.LINE_LIST in by_type:
+        lines = by_type[Marker.LINE_LIST]
+        assert 0 < len(lines.points) <= 2 * MAX_LINES and len(lines.points) % 2 == 0
+    pair_node.spin_for(0.5)
+    assert _transform_at(pair_node, stamp) is None
+    # an accepted pair afterwards: transform, and markers without the 'rejected' namespace
+    src, tgt, _ = clouds
+    good = _send_pair(pair_node, src, tgt)
+    pair_node.spin_until(lambda: _transform_at(pair_node, good), RESULT_TIMEOUT, 'transform')
+    arr = pair_node.spin_until(lambda: markers_at(good), 10.0, 'markers of the good pair')
+    assert arr.markers[0].action == Marker.DELETEALL
+    assert 'inliers' in {m.ns for m in arr.markers[1:]}
+    assert 'rejected' not in {m.ns for m in arr.markers[1:]}

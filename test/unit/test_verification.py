@@ -115,3 +115,26 @@ def test_top_k_alternatives_are_distinct_and_verified(outdoor, kitti_features):
     for h in res.alternatives:
         assert h.verification.accepted
     assert 0.0 <= res.score_gap <= 1.0
+
+
+def _box_faces(rng, faces, n=4000, size=3.0):
+    """Points on some faces of a size^3 box: 'floor' (z=0), 'wall_x' (x=0), 'wall_y' (y=0)."""
+    out = []
+    for face in faces:
+        uv = rng.uniform(0, size, (n, 2))
+        axis = {'floor': 2, 'wall_x': 0, 'wall_y': 1}[face]
+        p = np.insert(uv, axis, 0.0, axis=1)
+        out.append(p + rng.normal(0, 0.003, p.shape))
+    return np.concatenate(out)
+
+
+def test_constraint_tells_a_dihedral_from_a_corner(indoor):
+    """The room/202 case (doc/results.md): a fragment showing a floor and one wall leaves
+    translation along their common edge free, and scores like a corridor; add the second wall
+    (a corner, as in most room fragments) and all six degrees of freedom are pinned down."""
+    rng = np.random.default_rng(3)
+    dihedral = indoor.features(_box_faces(rng, ['floor', 'wall_x']))
+    corner = indoor.features(_box_faces(rng, ['floor', 'wall_x', 'wall_y']))
+    min_constraint = indoor.config.acceptance.min_constraint
+    assert dihedral.constraint < 0.2 * min_constraint, dihedral.constraint
+    assert corner.constraint > 2 * min_constraint, corner.constraint
