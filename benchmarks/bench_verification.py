@@ -1,16 +1,23 @@
 #!/usr/bin/env python3
-"""Verification on the held-out test split: the success flag against the truth, and its cost.
+"""Verification on a held-out split: the success flag against the truth, and its cost.
 
-    python benchmarks/bench_verification.py [--profiles indoor,outdoor] [--plot results/X.png]
+    python benchmarks/bench_verification.py [--profiles indoor,outdoor] [--split test|fresh]
+                                            [--plot results/X.png | --plot '']
 
 Pairs: gpinet_ros.learning.verification_sets, split 'test' (hard positives and no-overlap
-pairs; the logistic model was fitted on the 'calib' split only). Per pair the full pipeline
-runs (Registrator.register_features: NSM, ICP, verification, adaptive effort) and its flag is
-compared with the truth (success thresholds: indoor 15 deg / 0.3 m, outdoor 5 deg / 0.6 m).
+pairs; the logistic model was fitted on the 'calib' split only) or 'fresh' (held out: seeds,
+rotations, crops and MulRan pair gaps no fit or threshold saw). 'rej-ok degen' counts the
+correct poses rejected by the degeneracy veto (acceptance.min_constraint); 'unobs' the
+positives whose true pose the geometry does not pin down (verification_sets.observable: ICP
+started 2/3 of the correspondence distance off along a cloud's weakest direction does not
+come back), 'rej-ok unobs' the correct poses rejected among those (right by chance). Per
+pair the full pipeline runs (Registrator.register_features: NSM, ICP, verification, adaptive
+effort) and its flag is compared with the truth (success thresholds: indoor 15 deg / 0.3 m,
+outdoor 5 deg / 0.6 m).
 "today" is the decision before verification: the first attempt judged by the old inlier
 criteria alone (min_inliers 12 / 20, min_inlier_ratio 0.02 / 0.01, min_constraint 0.05).
 The plot: predicted confidence against observed correctness of every pose the verifier
-judged on the test pairs (NSM hypotheses, truth, perturbed truth, each after ICP).
+judged on the split's pairs (NSM hypotheses, truth, perturbed truth, each after ICP).
 """
 
 from __future__ import annotations
@@ -23,7 +30,8 @@ import numpy as np
 
 from gpinet_ros.core.config import profile_config, with_overrides
 from gpinet_ros.core.pipeline import Registrator
-from gpinet_ros.learning.verification_sets import candidates, is_correct, labelled_pairs
+from gpinet_ros.learning.verification_sets import (candidates, is_correct, labelled_pairs,
+                                                   observable)
 
 TODAY = {'indoor': {'acceptance.min_inliers': 12, 'acceptance.min_inlier_ratio': 0.02,
                     'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0},
@@ -38,16 +46,19 @@ def today_registrator(profile: str) -> Registrator:
                            'effort.sure_confidence': 0.0})))
 
 
-def run_profile(profile: str, log) -> tuple[dict, list]:
+def run_profile(profile: str, log, split: str = 'test',
+                judge_poses: bool = True) -> tuple[dict, list]:
     reg, old = Registrator(profile_config(profile)), today_registrator(profile)
     eff = reg.config.effort
     rng = np.random.default_rng(1)
     counts = dict.fromkeys(['pairs', 'positives', 'accepted_correct', 'accepted_wrong',
                             'rejected_correct', 'rejected_wrong', 'no_overlap',
                             'no_overlap_rejected', 'today_accepted_correct',
-                            'today_accepted_wrong', 'lost_vs_today'], 0)
+                            'today_accepted_wrong', 'lost_vs_today',
+                            'rejected_correct_degenerate', 'unobservable',
+                            'rejected_correct_unobservable'], 0)
     verify_ms, escalate_ms, first_ms, samples, verify_cost = [], [], [], [], []
-    for pair in labelled_pairs(profile, 'test'):
+    for pair in labelled_pairs(profile, split):
         src, tgt = reg.features(pair.src), reg.features(pair.tgt)
         t0 = time.perf_counter()
         res = reg.register_features(src, tgt)
@@ -57,6 +68,12 @@ def run_profile(profile: str, log) -> tuple[dict, list]:
         ref_ok = is_correct(ref.transform, pair.T_target_source, eff.distinct_deg,
                             eff.distinct_m)
         counts['pairs'] += 1
+        obs = ''
+        if pair.T_target_source is not None:
+            seen, worst = observable(reg, src, tgt, pair.T_target_source)
+            obs = f'obs {worst:.2f}' if seen else f'UNOBS {worst:.2f}'
+            counts['unobservable'] += not seen
+            counts['rejected_correct_unobservable'] += (not seen and ok and not res.success)
         if pair.T_target_source is None:
             counts['no_overlap'] += 1
             counts['no_overlap_rejected'] += not res.success
@@ -64,6 +81,8 @@ def run_profile(profile: str, log) -> tuple[dict, list]:
             counts['positives'] += 1
         key = f'{"accepted" if res.success else "rejected"}_{"correct" if ok else "wrong"}'
         counts[key] += 1
+        counts['rejected_correct_degenerate'] += (key == 'rejected_correct'
+                                                  and 'degenerate geometry' in res.message)
         counts['today_accepted_correct'] += ref.success and ref_ok
         counts['today_accepted_wrong'] += ref.success and not ref_ok
         counts['lost_vs_today'] += ref.success and ref_ok and not (res.success and ok)
@@ -78,8 +97,10 @@ def run_profile(profile: str, log) -> tuple[dict, list]:
         log(f'  {pair.name:34s} {"acc" if res.success else "rej"} '
             f'{"correct" if ok else "wrong  "} conf {res.confidence_score:.3f} '
             f'attempts {",".join(res.attempts):28s} today {"acc" if ref.success else "rej"} '
+            f'{obs:10s} '
             f'{wall:6.0f} ms  {res.message[:90]}')
-        samples += candidates(reg, pair, rng, features=(src, tgt))
+        if judge_poses:
+            samples += candidates(reg, pair, rng, features=(src, tgt))
     counts['verify_ms_median'] = float(np.median(verify_ms)) if verify_ms else float('nan')
     counts['verify_ms_max'] = float(np.max(verify_ms)) if verify_ms else float('nan')
     cost = np.array(verify_cost) if verify_cost else np.full((1, 4), np.nan)
@@ -113,7 +134,7 @@ def verify_cpu(pair, reg: Registrator, T: np.ndarray, repeats: int = 5) -> list[
             min(w for w, _ in warm), min(c for _, c in warm)]
 
 
-def plot_calibration(samples: dict, path: str) -> None:
+def plot_calibration(samples: dict, path: str, split: str = 'test') -> None:
     import matplotlib
 
     matplotlib.use('Agg')
@@ -139,7 +160,7 @@ def plot_calibration(samples: dict, path: str) -> None:
     ax.plot([0, 1], [0, 1], 'k:', lw=1, label='perfect calibration')
     ax.set_xlabel('predicted confidence (bin mean)')
     ax.set_ylabel('observed share of correct poses')
-    ax.set_title('verification confidence, test split')
+    ax.set_title(f'verification confidence, {split} split')
     ax.set_xlim(0, 1)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(True, alpha=0.3)
@@ -152,16 +173,22 @@ def plot_calibration(samples: dict, path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--profiles', default='indoor,outdoor')
-    p.add_argument('--plot', default='results/verification_calibration.png')
+    p.add_argument('--split', default='test', choices=('test', 'fresh'))
+    p.add_argument('--plot', default='results/verification_calibration.png',
+                   help="calibration plot of all judged poses ('' = judge only the "
+                   "pipeline's result per pair, no plot: faster)")
     args = p.parse_args(argv)
     rows, samples = {}, {}
     for profile in args.profiles.split(','):
         print(f'{profile}:', file=sys.stderr)
         rows[profile], samples[profile] = run_profile(
-            profile, lambda m: print(m, file=sys.stderr, flush=True))
+            profile, lambda m: print(m, file=sys.stderr, flush=True), args.split,
+            bool(args.plot))
     cols = [('pairs', 'pairs'), ('positives', 'pos'), ('accepted_correct', 'acc-ok'),
             ('accepted_wrong', 'acc-bad'), ('rejected_correct', 'rej-ok'),
-            ('rejected_wrong', 'rej-bad'), ('no_overlap_rejected', 'no-ov rej'),
+            ('rejected_correct_degenerate', 'rej-ok degen'), ('unobservable', 'unobs'),
+            ('rejected_correct_unobservable', 'rej-ok unobs'), ('rejected_wrong', 'rej-bad'),
+            ('no_overlap_rejected', 'no-ov rej'),
             ('no_overlap', 'no-ov'), ('today_accepted_correct', 'today acc-ok'),
             ('today_accepted_wrong', 'today acc-bad'), ('lost_vs_today', 'lost')]
     print('| profile | ' + ' | '.join(c[1] for c in cols)
@@ -177,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
               f'{r["escalated"]} | {r["escalate_ms_median"]:.0f} | '
               f'{r["first_attempt_ms_median"]:.0f} |')
     for profile, rows_ in samples.items():
+        if not rows_:
+            continue
         wrong = [c.confidence for c in rows_ if not c.correct]
         right = [c.confidence for c in rows_ if c.correct]
         thr = profile_config(profile).acceptance.min_confidence
@@ -184,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
               f'{sum(c >= thr for c in wrong)} of {len(wrong)}; correct below: '
               f'{sum(c < thr for c in right)} of {len(right)}')
     if args.plot:
-        plot_calibration(samples, args.plot)
+        plot_calibration(samples, args.plot, args.split)
         print(f'wrote {args.plot}', file=sys.stderr)
     return 0
 

@@ -1,9 +1,12 @@
 """Labelled pairs for verification: hard positives and no-overlap pairs, by profile and split.
 
 Everything is built deterministically from the bundled scans in data/ and the synthetic
-generators, so nothing large is committed. Two splits that share no pair: 'calib' (the
-logistic model of core/verification.py is fitted on it, benchmarks/fit_verification.py) and
-'test' (tests and benchmarks/bench_verification.py judge on it).
+generators, so nothing large is committed. Three splits that share no pair: 'calib' (the
+logistic model of core/verification.py is fitted on it, benchmarks/fit_verification.py),
+'test' (tests and benchmarks/bench_verification.py judge on it; two thresholds were changed
+after a look at it, doc/results.md) and 'fresh' (held out: seeds, rotations, crops and MulRan
+pair gaps that no fit or threshold ever saw; bench_verification.py --split fresh; nothing may
+be tuned on it).
 
 Positives (T known): the 3DMatch pair whole, under random SO(3) rotations and cropped to
 10-30% overlap; synthetic rooms (10-30% and 30-90% overlap); KITTI clip pairs, also with a
@@ -22,10 +25,11 @@ from typing import Iterator
 
 import numpy as np
 
-from ..core.geometry import invert, make_transform, rotation_about_random_axis, transform_points
+from ..core.geometry import (invert, make_transform, rotation_about_random_axis,
+                             transform_points, uniform_rotation)
 from ..core.resources import share_path
 
-SPLITS = ('calib', 'test')
+SPLITS = ('calib', 'test', 'fresh')
 
 
 @dataclass
@@ -241,15 +245,120 @@ def outdoor_pairs(split: str, want: set | None = None) -> Iterator[LabelledPair]
                            crop_away_overlap(behind, ahead, T, 2.0), ahead, None, 'no_overlap')
 
 
+# --- the held-out 'fresh' split ----------------------------------------------------------------
+# Seeds 500-599 (rooms), 600-699 (streets), 1000+ (rotations, crops) and MulRan gaps 4, 9, 14
+# (calib/test use 100-299 / 300-499 / 10-31 and gaps 7, 12, 17). The KITTI clip and the 3DMatch
+# pair are the same scans as in the other splits, under new rotations and crops.
+
+def _try_synthetic(profile: str, seed: int, overlap: tuple[float, float]):
+    try:
+        return _synthetic(profile, seed, overlap)
+    except ValueError:                  # the generator found no pair in range for this seed
+        return None
+
+
+def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    src, tgt, T = threedmatch()
+    rng = np.random.default_rng(1010)
+    for k in range(6):
+        R = uniform_rotation(rng)
+        if _keep(f'3dmatch/so3_f{k}', want):
+            s, Tk = _rotated(src, T, R)
+            yield LabelledPair(f'3dmatch/so3_f{k}', 'indoor', s, tgt, Tk, 'rotated')
+    for k in range(6):
+        crop_rng = np.random.default_rng([1030, k])
+        if _keep(f'3dmatch/crop_f{k}', want):
+            s = crop_to_overlap(src, tgt, T, 0.10, 0.30, crop_rng, 0.05)
+            if s is not None:
+                s2, Tk = _rotated(s, T, uniform_rotation(crop_rng))
+                yield LabelledPair(f'3dmatch/crop_f{k}', 'indoor', s2, tgt, Tk, 'cropped')
+    for seed in range(500, 524):        # 30-90% overlap, as in the other splits (see there)
+        if _keep(f'room/{seed}', want):
+            p = _try_synthetic('indoor', seed, (0.3, 0.9))
+            if p is not None:
+                R = uniform_rotation(np.random.default_rng([1040, seed]))
+                s, Tk = _rotated(p.src, p.T_target_source, R)
+                yield LabelledPair(f'room/{seed}', 'indoor', s, p.tgt, Tk, 'synthetic')
+    # no overlap
+    scans = None
+    for i in range(2, 6):
+        name = f'3dmatch_vs_kitti/{i}'
+        if _keep(name, want):
+            scans = scans or kitti()[0]
+            near = scans[i][np.linalg.norm(scans[i], axis=1) < 6.0]
+            yield LabelledPair(name, 'indoor', src if i % 2 else tgt, near, None, 'no_overlap')
+    for a_seed in (540, 542, 544):
+        name = f'rooms/{a_seed}_vs_{a_seed + 1}'
+        if _keep(name, want):
+            a = _try_synthetic('indoor', a_seed, (0.3, 0.9))
+            b = _try_synthetic('indoor', a_seed + 1, (0.3, 0.9))
+            if a is not None and b is not None:
+                yield LabelledPair(name, 'indoor', a.src, b.tgt, None, 'no_overlap')
+    for seed in (546, 547):
+        name = f'room/{seed}_overlap_cropped'
+        if _keep(name, want):
+            a = _try_synthetic('indoor', seed, (0.3, 0.9))
+            if a is not None:
+                yield LabelledPair(name, 'indoor',
+                                   crop_away_overlap(a.src, a.tgt, a.T_target_source, 0.3),
+                                   a.tgt, None, 'no_overlap')
+
+
+def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    scans, ref = kitti()
+    for i in range(len(scans)):
+        for j in range(i + 1, min(len(scans), i + 4)):
+            name = f'kitti/{j}_to_{i}_yaw_f'
+            if _keep(name, want):
+                R = rotation_about_random_axis(np.random.default_rng([1020, i, j]), 180.0,
+                                               axis=np.array([0.0, 0.0, 1.0]))
+                s, Tk = _rotated(scans[j], kitti_pose(ref, j, i), R)
+                yield LabelledPair(name, 'outdoor', s, scans[i], Tk, 'yaw')
+    ms, P = mulran()
+    for gap in (4, 9, 14):                      # ~5, 11, 16 m apart
+        for i in range(0, len(ms) - gap, 3):
+            j = i + gap
+            if _keep(f'mulran/{j}_to_{i}', want):
+                T = refine_reference(ms[j], ms[i], invert(P[i]) @ P[j])
+                yield LabelledPair(f'mulran/{j}_to_{i}', 'outdoor', ms[j], ms[i], T, 'far')
+    for seed in range(600, 616):
+        if _keep(f'street/{seed}', want):
+            p = _try_synthetic('outdoor', seed, (0.2, 0.9))
+            if p is not None:
+                yield LabelledPair(f'street/{seed}', 'outdoor', p.src, p.tgt,
+                                   p.T_target_source, 'synthetic')
+    # no overlap
+    for i, k in ((0, 10), (2, 14), (4, 18), (5, 2)):
+        name = f'kitti_vs_mulran/{i}_{k}'
+        if _keep(name, want):
+            yield LabelledPair(name, 'outdoor', scans[i], ms[k], None, 'no_overlap')
+    for a_seed in (620, 622, 624):
+        name = f'streets/{a_seed}_vs_{a_seed + 1}'
+        if _keep(name, want):
+            a = _try_synthetic('outdoor', a_seed, (0.2, 0.9))
+            b = _try_synthetic('outdoor', a_seed + 1, (0.2, 0.9))
+            if a is not None and b is not None:
+                yield LabelledPair(name, 'outdoor', a.src, b.tgt, None, 'no_overlap')
+    for i in (2, 3):
+        j = i + 2
+        name = f'kitti/{j}_to_{i}_cropped'
+        if _keep(name, want):
+            T = kitti_pose(ref, j, i)
+            behind = scans[j][transform_points(T, scans[j])[:, 0] < -25.0]
+            ahead = scans[i][scans[i][:, 0] > 5.0]
+            yield LabelledPair(name, 'outdoor', crop_away_overlap(behind, ahead, T, 2.0),
+                               ahead, None, 'no_overlap')
+
+
 def labelled_pairs(profile: str, split: str,
                    names: set | None = None) -> Iterator[LabelledPair]:
     """The pairs of one profile and split; `names` builds only those."""
     if split not in SPLITS:
         raise ValueError(f'unknown split {split!r}: choose one of {SPLITS}')
     if profile == 'indoor':
-        return indoor_pairs(split, names)
+        return fresh_indoor_pairs(names) if split == 'fresh' else indoor_pairs(split, names)
     if profile == 'outdoor':
-        return outdoor_pairs(split, names)
+        return fresh_outdoor_pairs(names) if split == 'fresh' else outdoor_pairs(split, names)
     raise ValueError(f'unknown profile {profile!r}')
 
 
@@ -273,6 +382,27 @@ def is_correct(T: np.ndarray, T_true: np.ndarray | None, max_deg: float, max_m: 
         return False
     d_rot, d_trans = pose_errors(T, T_true)
     return d_rot < max_deg and d_trans < max_m
+
+
+def observable(reg, src, tgt, T_true: np.ndarray) -> tuple[bool, float]:
+    """Whether the true pose can be recovered from the geometry, judged with the truth and
+    not with the verifier or core/degeneracy.py: ICP is started at the truth shifted by
+    2/3 of refine.max_correspondence_distance (0.1 m indoor, 0.67 m outdoor), both ways, along
+    the weakest translation direction of each cloud's normals; the pose is observable when
+    every run ends within half that shift of ICP started at the truth itself. A floor+wall
+    fragment slides along its edge and fails; a corner comes back. Returns (observable,
+    worst distance in metres). src / tgt: the pipeline's CloudFeatures."""
+    T_true = np.asarray(T_true, np.float64)
+    shift = 2.0 / 3.0 * reg.config.refine.max_correspondence_distance
+    home, _ = reg._icp(src, tgt, T_true)
+    worst = 0.0
+    for f, R in ((src, T_true[:3, :3]), (tgt, np.eye(3))):
+        _, vectors = np.linalg.eigh(f.normals.T @ f.normals)
+        e = R @ vectors[:, 0]
+        for sign in (1.0, -1.0):
+            T, _ = reg._icp(src, tgt, make_transform(np.eye(3), sign * shift * e) @ T_true)
+            worst = max(worst, float(np.linalg.norm(T[:3, 3] - home[:3, 3])))
+    return worst < 0.5 * shift, worst
 
 
 def candidates(reg, pair: LabelledPair, rng: np.random.Generator, hypotheses: int = 6,
