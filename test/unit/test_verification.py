@@ -138,3 +138,20 @@ def test_constraint_tells_a_dihedral_from_a_corner(indoor):
     min_constraint = indoor.config.acceptance.min_constraint
     assert dihedral.constraint < 0.2 * min_constraint, dihedral.constraint
     assert corner.constraint > 2 * min_constraint, corner.constraint
+
+
+def test_observability_label_of_the_sets(indoor):
+    """verification_sets.observable, the truth-based label the benchmark counts: ICP started
+    off along the weakest direction slides on a piece of a longer floor+wall (room/202's
+    case) and comes back on a piece of a corner."""
+    rng = np.random.default_rng(4)
+    T = make_transform(axis_angle_matrix(np.array([0.0, 0.0, 1.0]), 0.1),
+                       np.array([0.2, -0.1, 0.05]))
+    for faces, (lo, hi), expect in ((['floor', 'wall_x'], (2.0, 4.0), False),
+                                    (['floor', 'wall_x', 'wall_y'], (0.0, 2.0), True)):
+        tgt = _box_faces(rng, faces, n=8000, size=6.0)
+        scan = _box_faces(rng, faces, n=8000, size=6.0)       # another sampling of the scene
+        piece = scan[(scan[:, 1] >= lo) & (scan[:, 1] <= hi)]  # a fragment of it
+        src = (piece - T[:3, 3]) @ T[:3, :3]                   # T maps src onto tgt
+        seen, worst = sets.observable(indoor, indoor.features(src), indoor.features(tgt), T)
+        assert seen is expect, (faces, worst)
