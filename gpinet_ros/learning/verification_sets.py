@@ -294,14 +294,14 @@ def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
             b = _try_synthetic('indoor', a_seed + 1, (0.3, 0.9))
             if a is not None and b is not None:
                 yield LabelledPair(name, 'indoor', a.src, b.tgt, None, 'no_overlap')
-    for seed in (546, 547):
+    for seed in (546, 547, 548):
         name = f'room/{seed}_overlap_cropped'
         if _keep(name, want):
             a = _try_synthetic('indoor', seed, (0.3, 0.9))
-            if a is not None:
-                yield LabelledPair(name, 'indoor',
-                                   crop_away_overlap(a.src, a.tgt, a.T_target_source, 0.3),
-                                   a.tgt, None, 'no_overlap')
+            rest = (crop_away_overlap(a.src, a.tgt, a.T_target_source, 0.3) if a is not None
+                    else np.zeros((0, 3)))
+            if len(rest) >= 1000:               # else the whole source overlapped
+                yield LabelledPair(name, 'indoor', rest, a.tgt, None, 'no_overlap')
 
 
 def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:

@@ -155,3 +155,24 @@ def test_observability_label_of_the_sets(indoor):
         src = (piece - T[:3, 3]) @ T[:3, :3]                   # T maps src onto tgt
         seen, worst = sets.observable(indoor, indoor.features(src), indoor.features(tgt), T)
         assert seen is expect, (faces, worst)
+
+
+@pytest.mark.parametrize('profile,names', [
+    ('indoor', {'3dmatch/crop_f0', '3dmatch/crop_f1', 'room/500', 'room/501', 'room/502',
+                'room/503', 'rooms/540_vs_541', '3dmatch_vs_kitti/2'}),
+    ('outdoor', {'mulran/4_to_0', 'mulran/9_to_0', 'mulran/14_to_0', 'street/600',
+                 'kitti_vs_mulran/0_10', 'streets/620_vs_621'}),
+])
+def test_flag_accepts_no_wrong_pose_on_the_fresh_split(profile, names):
+    """The held-out 'fresh' split (nothing tuned on it), a subset fixed by rule (the first
+    crops / rooms / far MulRan pairs and one no-overlap pair per kind): every accepted pose
+    is correct. Recall on the whole split: bench_verification.py --split fresh."""
+    cfg = with_overrides(profile_config(profile), {'effort.time_budget_ms': 400.0})
+    reg = Registrator(cfg)
+    pairs = list(sets.labelled_pairs(profile, 'fresh', names))
+    assert len(pairs) == len(names), [p.name for p in pairs]
+    for pair in pairs:
+        res = reg.register_features(reg.features(pair.src), reg.features(pair.tgt))
+        ok = sets.is_correct(res.transform, pair.T_target_source, cfg.effort.distinct_deg,
+                             cfg.effort.distinct_m)
+        assert not (res.success and not ok), (pair.name, res.message)
