@@ -115,3 +115,64 @@ def test_top_k_alternatives_are_distinct_and_verified(outdoor, kitti_features):
     for h in res.alternatives:
         assert h.verification.accepted
     assert 0.0 <= res.score_gap <= 1.0
+
+
+def _box_faces(rng, faces, n=4000, size=3.0):
+    """Points on some faces of a size^3 box: 'floor' (z=0), 'wall_x' (x=0), 'wall_y' (y=0)."""
+    out = []
+    for face in faces:
+        uv = rng.uniform(0, size, (n, 2))
+        axis = {'floor': 2, 'wall_x': 0, 'wall_y': 1}[face]
+        p = np.insert(uv, axis, 0.0, axis=1)
+        out.append(p + rng.normal(0, 0.003, p.shape))
+    return np.concatenate(out)
+
+
+def test_constraint_tells_a_dihedral_from_a_corner(indoor):
+    """The room/202 case (doc/results.md): a fragment showing a floor and one wall leaves
+    translation along their common edge free, and scores like a corridor; add the second wall
+    (a corner, as in most room fragments) and all six degrees of freedom are pinned down."""
+    rng = np.random.default_rng(3)
+    dihedral = indoor.features(_box_faces(rng, ['floor', 'wall_x']))
+    corner = indoor.features(_box_faces(rng, ['floor', 'wall_x', 'wall_y']))
+    min_constraint = indoor.config.acceptance.min_constraint
+    assert dihedral.constraint < 0.2 * min_constraint, dihedral.constraint
+    assert corner.constraint > 2 * min_constraint, corner.constraint
+
+
+def test_observability_label_of_the_sets(indoor):
+    """verification_sets.observable, the truth-based label the benchmark counts: ICP started
+    off along the weakest direction slides on a piece of a longer floor+wall (room/202's
+    case) and comes back on a piece of a corner."""
+    rng = np.random.default_rng(4)
+    T = make_transform(axis_angle_matrix(np.array([0.0, 0.0, 1.0]), 0.1),
+                       np.array([0.2, -0.1, 0.05]))
+    for faces, (lo, hi), expect in ((['floor', 'wall_x'], (2.0, 4.0), False),
+                                    (['floor', 'wall_x', 'wall_y'], (0.0, 2.0), True)):
+        tgt = _box_faces(rng, faces, n=8000, size=6.0)
+        scan = _box_faces(rng, faces, n=8000, size=6.0)       # another sampling of the scene
+        piece = scan[(scan[:, 1] >= lo) & (scan[:, 1] <= hi)]  # a fragment of it
+        src = (piece - T[:3, 3]) @ T[:3, :3]                   # T maps src onto tgt
+        seen, worst = sets.observable(indoor, indoor.features(src), indoor.features(tgt), T)
+        assert seen is expect, (faces, worst)
+
+
+@pytest.mark.parametrize('profile,names', [
+    ('indoor', {'3dmatch/crop_f0', '3dmatch/crop_f1', 'room/500', 'room/501', 'room/502',
+                'room/503', 'rooms/540_vs_541', '3dmatch_vs_kitti/2'}),
+    ('outdoor', {'mulran/4_to_0', 'mulran/9_to_0', 'mulran/14_to_0', 'street/600',
+                 'kitti_vs_mulran/0_10', 'streets/620_vs_621'}),
+])
+def test_flag_accepts_no_wrong_pose_on_the_fresh_split(profile, names):
+    """The held-out 'fresh' split (nothing tuned on it), a subset fixed by rule (the first
+    crops / rooms / far MulRan pairs and one no-overlap pair per kind): every accepted pose
+    is correct. Recall on the whole split: bench_verification.py --split fresh."""
+    cfg = with_overrides(profile_config(profile), {'effort.time_budget_ms': 400.0})
+    reg = Registrator(cfg)
+    pairs = list(sets.labelled_pairs(profile, 'fresh', names))
+    assert len(pairs) == len(names), [p.name for p in pairs]
+    for pair in pairs:
+        res = reg.register_features(reg.features(pair.src), reg.features(pair.tgt))
+        ok = sets.is_correct(res.transform, pair.T_target_source, cfg.effort.distinct_deg,
+                             cfg.effort.distinct_m)
+        assert not (res.success and not ok), (pair.name, res.message)
