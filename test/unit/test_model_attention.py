@@ -73,13 +73,18 @@ def test_sparse_attention_of_an_empty_mask_is_the_mean():
     assert torch.allclose(got, v.mean(dim=2, keepdim=True).expand_as(v), atol=1e-6)
 
 
-def test_sparse_form_only_when_it_pays_and_without_autograd():
+def test_sparse_form_only_when_it_pays_and_without_autograd(monkeypatch):
     m = _sparse_mask(1, 40, 0.1)
     assert sparse.sparse_compatibility(m) is None                  # grad mode: dense path
     with torch.no_grad():
         assert sparse.sparse_compatibility(m) is not None
         assert sparse.sparse_compatibility(m, max_density=0.05) is None
         assert sparse.sparse_compatibility(torch.ones(1, 40, 40)) is None   # all compatible
+        big = torch.zeros(1, 1500, 1500)
+        big[:, :, :300] = 1.0                         # 20% of N^2, 450k nonzeros
+        assert sparse.sparse_compatibility(big) is not None
+        monkeypatch.setattr(sparse, 'MAX_NONZEROS', 400_000)
+        assert sparse.sparse_compatibility(big) is None
 
 
 def test_fused_instance_batch_norm_equals_two_passes():

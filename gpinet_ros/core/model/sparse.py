@@ -25,10 +25,16 @@ import warnings
 import torch
 from torch import Tensor
 
-# Above this share of nonzeros the blocked dense computation is as fast (measured with
-# benchmarks/bench_model.py: the sparse path costs about 0.45x dense at 11%, and the
-# pattern's extraction is paid once per forward).
+# The sparse path is taken while M_sc has at most MAX_DENSITY of N^2 and at most
+# MAX_NONZEROS nonzeros. Measured with benchmarks/bench_model.py (2 threads, shipped model,
+# wall): at N = 2500 sparse wins at every density tried (103 against 193 ms at 2.6%, 139
+# against 189 at 10%); at N = 5000 it wins at 6.7% (1.7 M nonzeros: 451 against 756 ms) and
+# loses at 11% (2.75 M: 712 against 549), where k and v no longer stay in cache for the
+# scattered reads.
 MAX_DENSITY = 0.35
+MAX_NONZEROS = 2_000_000
+# Rows sampled (every SAMPLE_STEP-th) to estimate the density before the full extraction.
+SAMPLE_STEP = 16
 
 
 @dataclass
@@ -47,17 +53,21 @@ class SparseCompatibility:
 
 def sparse_compatibility(m_sc: Tensor,
                          max_density: float | None = None) -> SparseCompatibility | None:
-    """The sparse form of m_sc (B, N, N), or None when it is denser than max_density
-    (default MAX_DENSITY) or autograd is recording (training keeps the dense path, whose
-    backward is standard)."""
+    """The sparse form of m_sc (B, N, N), or None when it has more nonzeros than
+    max_density (default MAX_DENSITY) of N^2 or MAX_NONZEROS, or autograd is recording
+    (training keeps the dense path, whose backward is standard)."""
     max_density = MAX_DENSITY if max_density is None else max_density
     if torch.is_grad_enabled() or m_sc.is_cuda or max_density <= 0:
         return None
     b, n, _ = m_sc.shape
+    limit = min(max_density * n * n, MAX_NONZEROS)
+    sample = m_sc[:, ::SAMPLE_STEP]                   # cheap estimate: skip the extraction
+    if float((sample > 0).sum()) * n / (b * sample.shape[1]) > 1.2 * limit:
+        return None
     csr, rows, max_row = [], [], []
     for m in m_sc:
         flat = m.reshape(-1).gt(0).nonzero().squeeze(1)                # row-major order
-        if flat.numel() > max_density * n * n:
+        if flat.numel() > limit:
             return None
         row = torch.div(flat, n, rounding_mode='floor')
         counts = torch.bincount(row, minlength=n)
