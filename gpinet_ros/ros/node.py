@@ -467,8 +467,8 @@ class GPINetNode(Node):
             return False                                # a reset came in meanwhile
         if not result.success:
             self._count('failed')
-            self._report('warn', f'registration failed, nothing published: {result.message}',
-                         result=result, convert_ms=convert_ms)
+            self._report('warn', 'registration failed, nothing published on transform: '
+                         f'{result.message}', result=result, convert_ms=convert_ms)
             return False
         return True
 
