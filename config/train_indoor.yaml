@@ -28,14 +28,14 @@ train:
   num_correspondences: 1000
   batch_size: 8
   epochs: 50
-  lr: 0.001                 # the release uses 1e-4 for 50 GPU epochs; see MODEL_CARD
+  lr: 0.0005                # fine-tuning the shipped indoor weights on the curriculum; the release uses 1e-4 for 50 GPU epochs
   weight_decay: 1.0e-06
-  lr_decay: 0.99
+  lr_decay: 0.98
   spectral_weight: 1.0
   pass1_weight: 0.0
   grad_clip: 0.0
   hard_warmup_epochs: 2      # curriculum: hard pairs phased in over the first 2 epochs
-  init_weights: ''
+  init_weights: weights/gpinet_indoor.pt   # fine-tune the shipped weights (same 5 cm front end)
   checkpoint_minutes: 5.0
   seed: 0
   num_threads: 1            # one core: the machine is shared
