@@ -145,17 +145,25 @@ def _keep(name: str, want: set | None) -> bool:
     return want is None or name in want
 
 
+def _rotated_3dmatch(src: np.ndarray, tgt: np.ndarray, T: np.ndarray, names: list[str],
+                     draw_rotation, want: set | None) -> Iterator[LabelledPair]:
+    """The 3DMatch pair with its source turned by one drawn rotation per name (drawn for every
+    name, kept or not, so a subset of the names gives the same pairs)."""
+    for name in names:
+        R = draw_rotation()
+        if _keep(name, want):
+            s, Tk = _rotated(src, T, R)
+            yield LabelledPair(name, 'indoor', s, tgt, Tk, 'rotated')
+
+
 def indoor_pairs(split: str, want: set | None = None) -> Iterator[LabelledPair]:
     off = 0 if split == 'calib' else 1
     src, tgt, T = threedmatch()
     rng = np.random.default_rng(10 + off)
     if split == 'test' and _keep('3dmatch/4_to_0', want):
         yield LabelledPair('3dmatch/4_to_0', 'indoor', src, tgt, T, 'real')
-    for k in range(2):
-        R = rotation_about_random_axis(rng)
-        if _keep(f'3dmatch/so3_{k}', want):
-            s, Tk = _rotated(src, T, R)
-            yield LabelledPair(f'3dmatch/so3_{k}', 'indoor', s, tgt, Tk, 'rotated')
+    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_{k}' for k in range(2)],
+                                lambda: rotation_about_random_axis(rng), want)
     for k in range(2):
         crop_rng = np.random.default_rng([30 + off, k])
         if _keep(f'3dmatch/crop_{k}', want):
@@ -260,11 +268,8 @@ def _try_synthetic(profile: str, seed: int, overlap: tuple[float, float]):
 def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
     src, tgt, T = threedmatch()
     rng = np.random.default_rng(1010)
-    for k in range(6):
-        R = uniform_rotation(rng)
-        if _keep(f'3dmatch/so3_f{k}', want):
-            s, Tk = _rotated(src, T, R)
-            yield LabelledPair(f'3dmatch/so3_f{k}', 'indoor', s, tgt, Tk, 'rotated')
+    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_f{k}' for k in range(6)],
+                                lambda: uniform_rotation(rng), want)
     for k in range(6):
         crop_rng = np.random.default_rng([1030, k])
         if _keep(f'3dmatch/crop_f{k}', want):
@@ -287,13 +292,7 @@ def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
             scans = scans or kitti()[0]
             near = scans[i][np.linalg.norm(scans[i], axis=1) < 6.0]
             yield LabelledPair(name, 'indoor', src if i % 2 else tgt, near, None, 'no_overlap')
-    for a_seed in (540, 542, 544):
-        name = f'rooms/{a_seed}_vs_{a_seed + 1}'
-        if _keep(name, want):
-            a = _try_synthetic('indoor', a_seed, (0.3, 0.9))
-            b = _try_synthetic('indoor', a_seed + 1, (0.3, 0.9))
-            if a is not None and b is not None:
-                yield LabelledPair(name, 'indoor', a.src, b.tgt, None, 'no_overlap')
+    yield from _two_scenes('indoor', 'rooms', (540, 542, 544), (0.3, 0.9), want)
     for seed in (546, 547, 548):
         name = f'room/{seed}_overlap_cropped'
         if _keep(name, want):
@@ -302,6 +301,19 @@ def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
                     else np.zeros((0, 3)))
             if len(rest) >= 1000:               # else the whole source overlapped
                 yield LabelledPair(name, 'indoor', rest, a.tgt, None, 'no_overlap')
+
+
+def _two_scenes(profile: str, kind: str, seeds: tuple[int, ...], overlap: tuple[float, float],
+                want: set | None) -> Iterator[LabelledPair]:
+    """No-overlap pairs: the source of the scene of each seed against the target of the next
+    seed's scene."""
+    for a_seed in seeds:
+        name = f'{kind}/{a_seed}_vs_{a_seed + 1}'
+        if _keep(name, want):
+            a = _try_synthetic(profile, a_seed, overlap)
+            b = _try_synthetic(profile, a_seed + 1, overlap)
+            if a is not None and b is not None:
+                yield LabelledPair(name, profile, a.src, b.tgt, None, 'no_overlap')
 
 
 def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
@@ -332,13 +344,7 @@ def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
         name = f'kitti_vs_mulran/{i}_{k}'
         if _keep(name, want):
             yield LabelledPair(name, 'outdoor', scans[i], ms[k], None, 'no_overlap')
-    for a_seed in (620, 622, 624):
-        name = f'streets/{a_seed}_vs_{a_seed + 1}'
-        if _keep(name, want):
-            a = _try_synthetic('outdoor', a_seed, (0.2, 0.9))
-            b = _try_synthetic('outdoor', a_seed + 1, (0.2, 0.9))
-            if a is not None and b is not None:
-                yield LabelledPair(name, 'outdoor', a.src, b.tgt, None, 'no_overlap')
+    yield from _two_scenes('outdoor', 'streets', (620, 622, 624), (0.2, 0.9), want)
     for i in (2, 3):
         j = i + 2
         name = f'kitti/{j}_to_{i}_cropped'
