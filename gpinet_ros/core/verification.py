@@ -91,7 +91,7 @@ def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: 
 def _range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(bin index, range) of points around their frame's origin, bins of bin_deg x bin_deg
     in azimuth and elevation."""
-    r = np.linalg.norm(p, axis=1)
+    r = np.sqrt(np.einsum('ij,ij->i', p, p))
     az = np.degrees(np.arctan2(p[:, 1], p[:, 0])) + 180.0
     el = np.degrees(np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1.0, 1.0))) + 90.0
     cols = int(math.ceil(360.0 / bin_deg))
