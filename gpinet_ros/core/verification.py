@@ -65,11 +65,10 @@ def _nearest(tree, query: np.ndarray, num_threads: int) -> tuple[np.ndarray, np.
 
 
 def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: np.ndarray,
-               radius: float, threads: int) -> dict:
+               moved: np.ndarray, radius: float, threads: int) -> dict:
     """Overlap (all points and structure points), tightness and normal agreement of the
-    cloud's sampled rows (moved by T) against `other`."""
-    points, normals = cloud.points, cloud.normals
-    moved = transform_points(T, points[rows])
+    cloud's sampled rows (`moved`: those rows moved by T) against `other`."""
+    normals = cloud.normals
     idx, dist = _nearest(other.icp.tree, moved, threads)
     close = dist < radius
     n = int(close.sum())
@@ -109,14 +108,12 @@ def range_image(points: np.ndarray, bin_deg: float) -> np.ndarray:
     return image
 
 
-def free_space_violation(src_in_tgt: np.ndarray, tgt_points: np.ndarray | None, bin_deg: float,
-                         margin: float, image: np.ndarray | None = None) -> tuple[float, int]:
+def free_space_violation(src_in_tgt: np.ndarray, image: np.ndarray, bin_deg: float,
+                         margin: float) -> tuple[float, int]:
     """Share of source points (already in the target frame) that lie in front of the nearest
-    surface the target sensor saw in their direction (the target's range_image, given or
-    built from tgt_points), by more than `margin` plus 5% of the range. Returns (share,
-    number of source points in occupied bins)."""
-    if image is None:
-        image = range_image(tgt_points, bin_deg)
+    surface the target sensor saw in their direction (`image`: the target's range_image at
+    bin_deg), by more than `margin` plus 5% of the range. Returns (share, number of source
+    points in occupied bins)."""
     b_s, r_s = _range_bins(src_in_tgt, bin_deg)
     seen = image[b_s]
     occupied = np.isfinite(seen)
@@ -164,8 +161,11 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     radius, threads = acc.overlap_radius, worker_threads(config.refine.num_threads)
     rows_s = _stride_sample(len(src.points), acc.max_verify_points)
     rows_t = _stride_sample(len(tgt.points), acc.max_verify_points)
-    fwd = _direction(src, T, tgt, rows_s, radius, threads)
-    bwd = _direction(tgt, invert(T), src, rows_t, radius, threads)
+    T_inv = invert(T)
+    moved_s = transform_points(T, src.points[rows_s])     # also the free-space test's input
+    fwd = _direction(src, T, tgt, rows_s, moved_s, radius, threads)
+    bwd = _direction(tgt, T_inv, src, rows_t, transform_points(T_inv, tgt.points[rows_t]),
+                     radius, threads)
     matched = fwd['matched'] + bwd['matched']
     rmse = math.sqrt((fwd['sq_sum'] + bwd['sq_sum']) / matched) if matched else radius
     m = {
@@ -182,9 +182,8 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         'matched': float(matched),
     }
     if acc.free_space:
-        share, _ = free_space_violation(transform_points(T, src.points[rows_s]), None,
-                                        acc.free_space_bin_deg, 2.0 * radius,
-                                        image=tgt.range_image(acc.free_space_bin_deg))
+        share, _ = free_space_violation(moved_s, tgt.range_image(acc.free_space_bin_deg),
+                                        acc.free_space_bin_deg, 2.0 * radius)
         m['free_space_violation'] = share
     conf = confidence_from(m, config.profile)
     m = {k: round(float(v), 4) for k, v in m.items()}

@@ -139,12 +139,12 @@ def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(outdoor, 
 
 def test_free_space_from_a_cached_range_image_equals_the_direct_one(kitti_scans, rng):
     from gpinet_ros.core.features import prepare_cloud
-    from gpinet_ros.core.verification import free_space_violation
+    from gpinet_ros.core.verification import free_space_violation, range_image
 
     cfg = profile_config('outdoor')
     tgt = prepare_cloud(kitti_scans[0][1], cfg)
     src = tgt.points[::5] + rng.normal(0.0, 0.5, (len(tgt.points[::5]), 3))
-    direct = free_space_violation(src, tgt.points, 1.0, 2.0)
-    cached = free_space_violation(src, None, 1.0, 2.0, image=tgt.range_image(1.0))
+    direct = free_space_violation(src, range_image(tgt.points, 1.0), 1.0, 2.0)
+    cached = free_space_violation(src, tgt.range_image(1.0), 1.0, 2.0)
     assert direct == cached and direct[1] > 0
     assert tgt.range_image(1.0) is tgt.range_image(1.0)   # built once per cloud
