@@ -142,6 +142,12 @@ def _counts(paths: list[str]) -> str:
     return ', '.join(f'{paths.count(p)} {p}' for p in names)
 
 
+def _stage_row(who: str, stages: dict) -> str:
+    """One line of median ms per stage over tracked scans: {stage: [ms, ...]}."""
+    return f'{who}, tracked scans, median ms per stage: ' + ', '.join(
+        f'{k} {np.median(v):.1f}' for k, v in stages.items())
+
+
 def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float, bool, int]:
     """The node over DDS with KISS-ICP timed on each scan right after the node's answer (same
     load), then the library in lockstep with KISS-ICP and small_gicp, scan by scan."""
@@ -244,16 +250,14 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
             if step.path == 'track':
                 for k, v in dict(step.timings_ms, prepare_next=prepare_ms).items():
                     stages.setdefault(k, []).append(v)
-    rows.append('library, tracked scans, median ms per stage: ' + ', '.join(
-        f'{k} {np.median(v):.1f}' for k, v in stages.items()))
+    rows.append(_stage_row('library', stages))
     in_stages: dict = {}                # the same stages inside the node (its /diagnostics)
     for key, values in node_stages.items():
         if paths.get(key) == 'track':
             for k, v in values.items():
                 in_stages.setdefault(k, []).append(v)
     if in_stages:
-        rows.append('register_node, tracked scans, median ms per stage: ' + ', '.join(
-            f'{k} {np.median(v):.1f}' for k, v in in_stages.items()))
+        rows.append(_stage_row('register_node', in_stages))
     return rows, med, kiss_med, node_ok, code
 
 
