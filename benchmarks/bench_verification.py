@@ -69,16 +69,15 @@ def run_profile(profile: str, log, split: str = 'test',
                             eff.distinct_m)
         counts['pairs'] += 1
         obs = ''
-        if pair.T_target_source is not None:
-            seen, worst = observable(reg, src, tgt, pair.T_target_source)
-            obs = f'obs {worst:.2f}' if seen else f'UNOBS {worst:.2f}'
-            counts['unobservable'] += not seen
-            counts['rejected_correct_unobservable'] += (not seen and ok and not res.success)
         if pair.T_target_source is None:
             counts['no_overlap'] += 1
             counts['no_overlap_rejected'] += not res.success
         else:
             counts['positives'] += 1
+            seen, worst = observable(reg, src, tgt, pair.T_target_source)
+            obs = f'obs {worst:.2f}' if seen else f'UNOBS {worst:.2f}'
+            counts['unobservable'] += not seen
+            counts['rejected_correct_unobservable'] += (not seen and ok and not res.success)
         key = f'{"accepted" if res.success else "rejected"}_{"correct" if ok else "wrong"}'
         counts[key] += 1
         counts['rejected_correct_degenerate'] += (key == 'rejected_correct'
