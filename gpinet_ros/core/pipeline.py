@@ -479,10 +479,10 @@ class Registrator:
         if est is not None:
             order = distinct_order(est.hypotheses, est.support, eff.distinct_deg,
                                    eff.distinct_m)
-            rival = [i for i in order if distinct(est.hypotheses[i], cand.transform,
+            apart = [i for i in order if distinct(est.hypotheses[i], cand.transform,
                                                   eff.distinct_deg, eff.distinct_m)]
             top = max(int(est.support.max()), 1)
-            score_gap = 1.0 - (float(est.support[rival[0]]) / top if rival else 0.0)
+            score_gap = 1.0 - (float(est.support[apart[0]]) / top if apart else 0.0)
         if others:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:
