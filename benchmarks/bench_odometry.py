@@ -171,6 +171,7 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
         kiss['odo'].register_frame(scans[i], np.zeros(len(scans[i])))
         if i:
             kiss.setdefault('times', []).append(time.perf_counter() - t0)
+            kiss.setdefault('by_scan', {})[r, i] = kiss['times'][-1]
 
     node_args = argparse.Namespace(module=args.module, timeout=120.0, period=0.1, log=args.log)
     in_node: dict = {}
@@ -241,6 +242,15 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
         rows.append(f'register_node: of the end-to-end time, median '
                     f'{1e3 * np.median(transport):.0f} ms is outside the node (DDS transport of '
                     'the 2 MB scan and of the odometry message)')
+    # the same scan, node then KISS-ICP right after: a ratio that the machine's slow and fast
+    # phases (seconds long on these shared VMs) move far less than either time alone
+    ratios = [lats[r][i] / kiss['by_scan'][r, i] for r in range(len(lats)) for i in lats[r]
+              if i > 0 and (r, i) in kiss.get('by_scan', {}) and paths.get((r, i)) == 'track']
+    if ratios:
+        rows.append(f'register_node / KISS-ICP on the same tracked scan (KISS-ICP run right '
+                    f'after the node\'s answer): median {np.median(ratios):.2f}, p10-p90 '
+                    f'{np.percentile(ratios, 10):.2f}-{np.percentile(ratios, 90):.2f} '
+                    f'({len(ratios)} scans)')
     stages: dict = {}
     for _ in range(args.repeats):
         odo = OdometryEstimator(Registrator(config))
