@@ -6,7 +6,10 @@ logistic model of core/verification.py is fitted on it, benchmarks/fit_verificat
 'test' (tests and benchmarks/bench_verification.py judge on it; two thresholds were changed
 after a look at it, doc/results.md) and 'fresh' (held out: seeds, rotations, crops and MulRan
 pair gaps that no fit or threshold ever saw; bench_verification.py --split fresh; nothing may
-be tuned on it).
+be tuned on it). 'calib_extra' adds calibration pairs from new seeds (rooms 700-769, streets
+800-829, rotation and crop streams 2010-2040) on which the decision rules' thresholds
+(degeneracy, ambiguity) were chosen with the 'calib' pairs (benchmarks/calib_decisions.py); the
+logistic model was fitted on 'calib' alone.
 
 Positives (T known): the 3DMatch pair whole, under random SO(3) rotations and cropped to
 10-30% overlap; synthetic rooms (10-30% and 30-90% overlap); KITTI clip pairs, also with a
@@ -29,7 +32,7 @@ from ..core.geometry import (invert, make_transform, rotation_about_random_axis,
                              transform_points, uniform_rotation)
 from ..core.resources import share_path
 
-SPLITS = ('calib', 'test', 'fresh')
+SPLITS = ('calib', 'calib_extra', 'test', 'fresh')
 
 
 @dataclass
@@ -356,15 +359,72 @@ def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
                                ahead, None, 'no_overlap')
 
 
+# --- more calibration pairs ('calib_extra') ---------------------------------------------------
+# Seeds 700-799 (rooms), 800-899 (streets), 2010-2040 (rotations, crops, yaws): disjoint from the
+# calib/test (100-499, 10-31) and fresh (500-699, 1010-1040) streams. Only for choosing the
+# decision rules' thresholds (benchmarks/calib_decisions.py), like 'calib'.
+
+def extra_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    src, tgt, T = threedmatch()
+    rng = np.random.default_rng(2010)
+    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_c{k}' for k in range(4)],
+                                lambda: uniform_rotation(rng), want)
+    for k in range(6):
+        crop_rng = np.random.default_rng([2030, k])
+        if _keep(f'3dmatch/crop_c{k}', want):
+            s = crop_to_overlap(src, tgt, T, 0.10, 0.30, crop_rng, 0.05)
+            if s is not None:
+                s2, Tk = _rotated(s, T, uniform_rotation(crop_rng))
+                yield LabelledPair(f'3dmatch/crop_c{k}', 'indoor', s2, tgt, Tk, 'cropped')
+    for seed in range(700, 760):        # 30-90% overlap, as in the other splits
+        if _keep(f'room/{seed}', want):
+            p = _try_synthetic('indoor', seed, (0.3, 0.9))
+            if p is not None:
+                R = uniform_rotation(np.random.default_rng([2040, seed]))
+                s, Tk = _rotated(p.src, p.T_target_source, R)
+                yield LabelledPair(f'room/{seed}', 'indoor', s, p.tgt, Tk, 'synthetic')
+    # no overlap
+    yield from _two_scenes('indoor', 'rooms', (760, 762, 764), (0.3, 0.9), want)
+    for seed in (766, 767, 768, 769):
+        name = f'room/{seed}_overlap_cropped'
+        if _keep(name, want):
+            a = _try_synthetic('indoor', seed, (0.3, 0.9))
+            rest = (crop_away_overlap(a.src, a.tgt, a.T_target_source, 0.3) if a is not None
+                    else np.zeros((0, 3)))
+            if len(rest) >= 1000:               # else the whole source overlapped
+                yield LabelledPair(name, 'indoor', rest, a.tgt, None, 'no_overlap')
+
+
+def extra_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    scans, ref = kitti()
+    for i in range(len(scans)):
+        for j in range(i + 1, min(len(scans), i + 3)):
+            name = f'kitti/{j}_to_{i}_yaw_c'
+            if _keep(name, want):
+                R = rotation_about_random_axis(np.random.default_rng([2020, i, j]), 180.0,
+                                               axis=np.array([0.0, 0.0, 1.0]))
+                s, Tk = _rotated(scans[j], kitti_pose(ref, j, i), R)
+                yield LabelledPair(name, 'outdoor', s, scans[i], Tk, 'yaw')
+    for seed in range(800, 824):
+        if _keep(f'street/{seed}', want):
+            p = _try_synthetic('outdoor', seed, (0.2, 0.9))
+            if p is not None:
+                yield LabelledPair(f'street/{seed}', 'outdoor', p.src, p.tgt,
+                                   p.T_target_source, 'synthetic')
+    yield from _two_scenes('outdoor', 'streets', (824, 826, 828), (0.2, 0.9), want)
+
+
 def labelled_pairs(profile: str, split: str,
                    names: set | None = None) -> Iterator[LabelledPair]:
     """The pairs of one profile and split; `names` builds only those."""
     if split not in SPLITS:
         raise ValueError(f'unknown split {split!r}: choose one of {SPLITS}')
     if profile == 'indoor':
-        return fresh_indoor_pairs(names) if split == 'fresh' else indoor_pairs(split, names)
+        return {'fresh': fresh_indoor_pairs, 'calib_extra': extra_indoor_pairs}.get(
+            split, lambda n: indoor_pairs(split, n))(names)
     if profile == 'outdoor':
-        return fresh_outdoor_pairs(names) if split == 'fresh' else outdoor_pairs(split, names)
+        return {'fresh': fresh_outdoor_pairs, 'calib_extra': extra_outdoor_pairs}.get(
+            split, lambda n: outdoor_pairs(split, n))(names)
     raise ValueError(f'unknown profile {profile!r}')
 
 
