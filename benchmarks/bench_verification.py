@@ -34,9 +34,11 @@ from gpinet_ros.learning.verification_sets import (candidates, is_correct, label
                                                    observable)
 
 TODAY = {'indoor': {'acceptance.min_inliers': 12, 'acceptance.min_inlier_ratio': 0.02,
-                    'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0},
+                    'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0,
+                    'acceptance.max_slide': 0.0},
          'outdoor': {'acceptance.min_inliers': 20, 'acceptance.min_inlier_ratio': 0.01,
-                     'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0}}
+                     'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0,
+                     'acceptance.max_slide': 0.0}}
 
 
 def today_registrator(profile: str) -> Registrator:

@@ -67,6 +67,7 @@
       min_inlier_ratio: 0.002
       min_agreement: 0.0
       min_constraint: 0.05
+      max_slide: 0.25
       min_confidence: 0.5
       overlap_radius: 0.1
       max_verify_points: 6000
@@ -81,6 +82,7 @@
       other_scorer: true
       sure_confidence: 0.95
       ambiguity_margin: 0.2
+      ambiguity_tight_z: 2.0
       top_k: 1
       distinct_deg: 15.0
       distinct_m: 0.3

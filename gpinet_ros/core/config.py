@@ -134,6 +134,11 @@ class AcceptanceConfig:
                                        'agree with the chosen one', 0.0, 1.0)
     min_constraint: float = _param(0.05, 'geometry must pin down all 6 DoF '
                                          '(core/degeneracy.py)', 0.0, 1.0)
+    max_slide: float = _param(0.25, 'degeneracy test of a pose under min_constraint: ICP '
+                                    'restarted 2/3 of refine.max_correspondence_distance off '
+                                    "along the clouds' weak motions must come back to within "
+                                    'this share of the offset (core/degeneracy.slide_test); '
+                                    '0 = the constraint score alone vetoes', 0.0, 10.0)
     min_confidence: float = _param(0.5, 'verification confidence needed (calibrated '
                                         'probability that the pose is right)', 0.0, 1.0)
     overlap_radius: float = _param(0.1, 'verification: a point has a partner in the other '
@@ -170,6 +175,11 @@ class EffortConfig:
     ambiguity_margin: float = _param(0.2, 'reject as ambiguous when a distinct rival verifies '
                                           'within this confidence of the chosen pose',
                                      0.0, 1.0)
+    ambiguity_tight_z: float = _param(2.0, 'a rival within ambiguity_margin makes the pose '
+                                           'ambiguous only when it fits about as tightly: its '
+                                           'tight_share at most this many standard errors '
+                                           "below the chosen pose's (large = confidence "
+                                           'alone)', 0.0, 1000.0)
     top_k: int = _param(1, 'distinct verified hypotheses to return '
                            '(RegistrationResult.alternatives); > 1 verifies rivals always',
                         1, 100)

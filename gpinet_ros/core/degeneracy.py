@@ -39,3 +39,94 @@ def constraint_score(points: np.ndarray, normals: np.ndarray) -> float:
         eig = np.linalg.eigvalsh(A.T @ A)
         ratios.append(eig[0] / max(eig[-1], 1e-12))
     return float(max(0.0, min(ratios)))
+
+
+def weak_motions(points: np.ndarray, normals: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
+    """The weakest motion of each block of constraint_score: [(kind, ratio, motion)], kind
+    'translation' (motion: unit direction) or 'rotation' (motion: unit axis through the
+    cloud's centroid), ratio that block's lambda_min / lambda_max. Empty for < 10 points."""
+    if len(points) < 10:
+        return []
+    n = _unit(normals)
+    p = points - points.mean(axis=0)
+    extent = max(float(np.sqrt(np.einsum('ij,ij->', p, p) / len(p))), 1e-9)
+    out = []
+    for kind, A in (('translation', n), ('rotation', np.cross(p, n) / extent)):
+        eig, vec = np.linalg.eigh(A.T @ A)
+        out.append((kind, float(max(0.0, eig[0] / max(eig[-1], 1e-12))), vec[:, 0]))
+    return out
+
+
+def _unit(normals: np.ndarray) -> np.ndarray:
+    return normals / np.maximum(np.sqrt(np.einsum('ij,ij->i', normals, normals)),
+                                1e-12)[:, None]
+
+
+def slide_test(src, tgt, T: np.ndarray, config,
+               stop_at: float = np.inf) -> tuple[float, str]:
+    """Whether the geometry pins the pose T (T_target_source) down along the motions that
+    constraint_score calls weak; src / tgt: CloudFeatures, config: GPINetConfig.
+
+    For every block (translation, rotation) of either cloud whose ratio is under
+    acceptance.min_constraint, ICP (refine.*) is started from the pose moved both ways along
+    the block's weakest motion (weak_motions) by 2/3 of refine.max_correspondence_distance (a
+    rotation about the cloud's centroid by the angle that moves its points that far on
+    average). Returns the worst share of the start offset still left after ICP (RMS
+    displacement of the source points from ICP restarted at T itself, over their displacement
+    at the start) and which motion it was: about 0 when ICP comes back (the geometry
+    constrains the motion), about 1 when it stays where it was started (a plane, a corridor, a
+    floor and one wall), more when it drifts off. (0, '') when no block is weak. A motion
+    within about 25 deg of one already tried (both clouds weak the same way) is not tried
+    again; the test stops at the first run that leaves stop_at or more.
+
+    A source sampled exactly like the target (most of its points coincide with target points
+    under T: a shifted copy, as in tests) locks GICP onto the shared sampling pattern along a
+    free direction, so it proves nothing: (1.0, 'copy') then, the constraint score decides."""
+    from .geometry import axis_angle_matrix, make_transform, transform_points
+    from .refine import icp_refine
+
+    acc, ref = config.acceptance, config.refine
+    weak = [(side, kind, v) for side, cloud in (('source', src), ('target', tgt))
+            for kind, ratio, v in weak_motions(cloud.points, cloud.normals)
+            if ratio < acc.min_constraint]
+    if not weak:
+        return 0.0, ''
+    points = src.points
+
+    def icp(T0):
+        return icp_refine(src.icp, tgt.icp, T0, ref)[0]
+
+    shift = 2.0 / 3.0 * ref.max_correspondence_distance
+    home = icp(np.asarray(T, np.float64))
+    moved = transform_points(home, points)              # the source in the target frame
+    _, sq = tgt.icp.tree.batch_knn_search(np.ascontiguousarray(moved), 1, num_threads=2)
+    if np.mean(sq[:, 0] < (1e-4 * shift) ** 2) > 0.5:
+        return 1.0, 'copy'
+    worst, which, tried = 0.0, '', []
+    for side, kind, v in weak:
+        pts = moved if side == 'source' else tgt.points
+        v = (home[:3, :3] @ v) if side == 'source' else v   # in the target frame
+        if any(k == kind and abs(float(u @ v)) > 0.9 for k, u in tried):
+            continue                    # both clouds weak the same way: one test does
+        tried.append((kind, v))
+        for sign in (1.0, -1.0):
+            if kind == 'translation':
+                M = make_transform(np.eye(3), sign * shift * v)
+            else:
+                centre = pts.mean(axis=0)
+                r = pts - centre
+                perp = r - np.outer(r @ v, v)
+                arm = float(np.sqrt(np.einsum('ij,ij->', perp, perp) / len(perp)))
+                Rm = axis_angle_matrix(v, sign * shift / max(arm, 1e-9))
+                M = make_transform(Rm, centre - Rm @ centre)
+            start = _rms(moved @ M[:3, :3].T + M[:3, 3] - moved)
+            left = _rms(transform_points(icp(M @ home), points) - moved) / max(start, 1e-12)
+            if left > worst:
+                worst, which = left, f'{side} {kind}'
+            if worst >= stop_at:
+                return worst, which
+    return worst, which
+
+
+def _rms(d: np.ndarray) -> float:
+    return float(np.sqrt(np.einsum('ij,ij->', d, d) / max(1, len(d))))

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import GPINetConfig
+from .degeneracy import slide_test
 from .features import CloudFeatures
 from .geometry import invert, transform_points
 from .refine import worker_threads
@@ -137,6 +138,19 @@ def confidence_from(m: dict, profile: str) -> float:
     return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
 
 
+def fits_as_tightly(rival: Verification, chosen: Verification, z: float) -> bool:
+    """Whether the rival pose's pairs are about as tight as the chosen pose's: its
+    tight_share is not below the chosen one's by more than z standard errors of the
+    difference (each share a binomial proportion over its `matched` pairs). A rival without
+    measurements (pre-filtered) counts as tight: the caller judges it by confidence alone."""
+    a, b = rival.measurements, chosen.measurements
+    if not a or not b or not a.get('matched') or not b.get('matched'):
+        return True
+    ta, tb = a['tight_share'], b['tight_share']
+    se = math.sqrt(ta * (1 - ta) / a['matched'] + tb * (1 - tb) / b['matched'])
+    return ta >= tb - z * se
+
+
 def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
            config: GPINetConfig) -> Verification:
     """Judge T_target_source (maps src points into tgt's frame) on the dense clouds.
@@ -150,7 +164,10 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     (tight_share of those points: box-like rooms fit each other on their walls under wrong
     poses, their objects do not), free_space_violation (share of
     source points in the target's free space; 0 when acceptance.free_space is off),
-    constraint (core/degeneracy.py, the smaller of both clouds), matched (pairs in all).
+    constraint (core/degeneracy.py, the smaller of both clouds), matched (pairs in all),
+    slide_left (only for a pose under acceptance.min_constraint that passes the other tests:
+    core/degeneracy.slide_test, the share of an offset along the weak motions that ICP
+    leaves; the pose is degenerate when it is acceptance.max_slide or more).
     """
     t0 = time.perf_counter()
     acc = config.acceptance
@@ -186,12 +203,24 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
                                         acc.free_space_bin_deg, 2.0 * radius)
         m['free_space_violation'] = share
     conf = confidence_from(m, config.profile)
-    m = {k: round(float(v), 4) for k, v in m.items()}
-    reasons = []
+    degenerate = ''
     if m['constraint'] < acc.min_constraint:
-        reasons.append(f'degenerate geometry (constraint {m["constraint"]:.3f} < '
-                       f'acceptance.min_constraint {acc.min_constraint}: plane, line or '
-                       'corridor)')
+        degenerate = (f'degenerate geometry (constraint {m["constraint"]:.3f} < '
+                      f'acceptance.min_constraint {acc.min_constraint}')
+        rest_ok = (conf >= acc.min_confidence
+                   and m['free_space_violation'] <= acc.max_free_space)
+        if acc.max_slide > 0 and config.refine.icp != 'none' and rest_ok:
+            # near the gate only: does the geometry pin the pose down along its weak motions?
+            shift = 2.0 / 3.0 * config.refine.max_correspondence_distance
+            left, which = slide_test(src, tgt, T, config, stop_at=acc.max_slide)
+            m['slide_left'] = left
+            degenerate = '' if left < acc.max_slide else (
+                f'{degenerate}, and ICP started {shift:.2f} m off along the {which} '
+                f'does not come back: {left:.2f} of the offset left >= acceptance.max_slide '
+                f'{acc.max_slide}')
+        degenerate += ': plane, line or corridor)' if degenerate else ''
+    m = {k: round(float(v), 4) for k, v in m.items()}
+    reasons = [degenerate] if degenerate else []
     if m['free_space_violation'] > acc.max_free_space:
         reasons.append(f'free-space violation {m["free_space_violation"]:.3f} > '
                        f'acceptance.max_free_space {acc.max_free_space} (source points where '
