@@ -7,10 +7,13 @@ fixed subset of the same test split (never the calibration split the model was f
 import numpy as np
 import pytest
 
+from types import SimpleNamespace
+
 from gpinet_ros.core.config import profile_config, with_overrides
+from gpinet_ros.core.degeneracy import slide_test
 from gpinet_ros.core.geometry import axis_angle_matrix, make_transform
-from gpinet_ros.core.pipeline import Registrator
-from gpinet_ros.core.verification import Verification, verify
+from gpinet_ros.core.pipeline import _Attempt, _Candidate, Registrator
+from gpinet_ros.core.verification import fits_as_tightly, Verification, verify
 from gpinet_ros.learning import verification_sets as sets
 from shapes import DEGENERATE
 
@@ -176,3 +179,97 @@ def test_flag_accepts_no_wrong_pose_on_the_fresh_split(profile, names):
         ok = sets.is_correct(res.transform, pair.T_target_source, cfg.effort.distinct_deg,
                              cfg.effort.distinct_m)
         assert not (res.success and not ok), (pair.name, res.message)
+
+
+def _dihedral(rng, box=0.0, n=8000, size=6.0):
+    """A floor (z=0) and one wall (x=0) of size x size m, and optionally one face of a box
+    (box x box m at y=3, facing along the floor-wall edge, standing at x=2)."""
+    parts = [np.insert(rng.uniform(0, size, (n, 2)), axis, 0.0, axis=1) for axis in (2, 0)]
+    if box:
+        face = np.insert(rng.uniform(0, box, (int(n * box ** 2 / size ** 2), 2)), 1, 3.0,
+                         axis=1)
+        parts.append(face + np.array([2.0, 0.0, 0.0]))
+    p = np.concatenate(parts)
+    return p + rng.normal(0, 0.003, p.shape)
+
+
+@pytest.mark.parametrize('box,pinned', [(0.0, False), (0.3, True)])
+def test_slide_test_vetoes_only_geometry_that_lets_the_pose_slide(indoor, box, pinned):
+    """The degeneracy test of a pose under acceptance.min_constraint (core/degeneracy.py's
+    slide_test): a piece of a floor and one wall (room/202's case) lets ICP restarted off
+    along their edge stay where it was started: vetoed, with the numbers. The same scene with
+    one 30 x 30 cm box face across the edge scores under min_constraint too (the constraint
+    score cannot tell a few facing points from normal noise), but ICP comes back: accepted,
+    the slide measured."""
+    rng = np.random.default_rng(5)
+    T = make_transform(axis_angle_matrix(np.array([0.0, 0.0, 1.0]), 0.1),
+                       np.array([0.2, -0.1, 0.05]))
+    tgt, scan = _dihedral(rng, box), _dihedral(rng, box)     # two samplings of the scene
+    piece = scan[(scan[:, 1] >= 1.5) & (scan[:, 1] <= 4.5)]
+    src = indoor.features((piece - T[:3, 3]) @ T[:3, :3])    # T maps src onto tgt
+    tgt = indoor.features(tgt)
+    acc = indoor.config.acceptance
+    assert max(src.constraint, tgt.constraint) < 0.2 * acc.min_constraint
+    v = verify(src, tgt, T, indoor.config)
+    assert v.confidence >= acc.min_confidence          # so that the slide test runs
+    left = v.measurements['slide_left']
+    if pinned:
+        assert v.accepted and left < 0.5 * acc.max_slide, v
+    else:
+        assert not v.accepted and left > 2 * acc.max_slide, v
+        assert 'degenerate geometry (constraint' in v.reason and 'come back' in v.reason
+    # the old rule (max_slide 0): the constraint score alone vetoes both
+    old = with_overrides(indoor.config, {'acceptance.max_slide': 0.0})
+    v0 = verify(src, tgt, T, old)
+    assert not v0.accepted and 'slide_left' not in v0.measurements
+
+
+def test_slide_test_proves_nothing_on_a_copy(indoor):
+    """A source that is the target's own sampling, shifted (the plane and corridor tests'
+    clouds): GICP locks onto the shared sampling along a free direction, so the slide test
+    answers 'copy' (left 1) and the constraint score decides."""
+    cloud = DEGENERATE['corridor'](np.random.default_rng(7))
+    src = indoor.features(cloud + np.array([0.3, 0.1, 0.0]))
+    tgt = indoor.features(cloud)
+    T = make_transform(np.eye(3), np.array([-0.3, -0.1, 0.0]))
+    assert slide_test(src, tgt, T, indoor.config) == (1.0, 'copy')
+
+
+def _verified(conf, tight, matched=3000):
+    return Verification(conf, True, '', {'tight_share': tight, 'matched': float(matched),
+                                         'constraint': 0.3})
+
+
+def test_fits_as_tightly_allows_for_the_sampling_noise():
+    chosen = _verified(0.9, 0.93)
+    assert fits_as_tightly(_verified(0.9, 0.95), chosen, 2.0)       # tighter
+    assert fits_as_tightly(_verified(0.9, 0.925), chosen, 2.0)      # within ~1 s.e.
+    assert not fits_as_tightly(_verified(0.9, 0.88), chosen, 2.0)   # ~7 s.e. looser
+    assert fits_as_tightly(_verified(0.9, 0.88), chosen, 1000.0)    # confidence alone
+    assert not fits_as_tightly(_verified(0.9, 0.91, matched=100000), chosen, 2.0)
+    assert fits_as_tightly(Verification(0.0, False, 'pre-filter', {}), chosen, 2.0)
+
+
+@pytest.mark.parametrize('rival_conf,rival_tight,ambiguous', [
+    (0.88, 0.93, True),      # about as confident and as tight: a symmetric scene
+    (0.88, 0.80, False),     # as confident, but its pairs spread: chance partners
+    (0.60, 0.95, False),     # as tight, but far less confident
+])
+def test_ambiguity_needs_a_rival_about_as_confident_and_as_tight(indoor, rival_conf,
+                                                                 rival_tight, ambiguous):
+    """Registrator's ambiguity rule on a chosen pose under effort.sure_confidence and one
+    distinct rival (1 m away)."""
+    eff = indoor.config.effort
+    assert 0.9 < eff.sure_confidence and 0.88 > 0.9 - eff.ambiguity_margin > 0.6
+    clouds = SimpleNamespace(constraint=0.3)
+
+    def candidate(v, t):
+        return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
+                          np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
+
+    chosen = candidate(_verified(0.9, 0.93), 0.0)
+    rival = candidate(_verified(rival_conf, rival_tight), 1.0)
+    best = _Attempt('first', clouds, clouds, chosen.corr, None, chosen)
+    res = indoor._result(best, [best], [rival], {})
+    assert res.success is not ambiguous, res.message
+    assert ('ambiguous' in res.message) is ambiguous
