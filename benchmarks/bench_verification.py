@@ -60,6 +60,7 @@ def run_profile(profile: str, log, split: str = 'test',
                             'rejected_correct_degenerate', 'unobservable',
                             'rejected_correct_unobservable'], 0)
     verify_ms, escalate_ms, first_ms, samples, verify_cost = [], [], [], [], []
+    slide_ms = []
     for pair in labelled_pairs(profile, split):
         src, tgt = reg.features(pair.src), reg.features(pair.tgt)
         t0 = time.perf_counter()
@@ -89,6 +90,8 @@ def run_profile(profile: str, log, split: str = 'test',
         counts['lost_vs_today'] += ref.success and ref_ok and not (res.success and ok)
         if res.verification is not None:
             verify_ms.append(res.timings_ms.get('verify', res.verification.time_ms))
+            if 'slide_ms' in res.verification.measurements:
+                slide_ms.append(res.verification.measurements['slide_ms'])
             verify_cost.append(verify_cpu(pair, reg, res.transform))
         esc = sum(v for k, v in res.timings_ms.items() if k.startswith('escalate_'))
         if len(res.attempts) > 1:
@@ -107,6 +110,8 @@ def run_profile(profile: str, log, split: str = 'test',
     cost = np.array(verify_cost) if verify_cost else np.full((1, 4), np.nan)
     counts['verify_cold_wall_ms'], counts['verify_cold_cpu_ms'] = np.median(cost[:, :2], 0)
     counts['verify_warm_wall_ms'], counts['verify_warm_cpu_ms'] = np.median(cost[:, 2:], 0)
+    counts['slide_tested'] = len(slide_ms)
+    counts['slide_ms_median'] = float(np.median(slide_ms)) if slide_ms else 0.0
     counts['escalated'] = len(escalate_ms)
     counts['escalate_ms_median'] = float(np.median(escalate_ms)) if escalate_ms else 0.0
     counts['first_attempt_ms_median'] = float(np.median(first_ms)) if first_ms else 0.0
@@ -195,15 +200,16 @@ def main(argv: list[str] | None = None) -> int:
     print('| profile | ' + ' | '.join(c[1] for c in cols)
           + ' | verify ms in the run, median / max | verify best-of-5 new pair wall / CPU ms'
           ' | seen clouds wall / CPU ms | escalated pairs | escalation ms median |'
-          ' first-attempt pair ms median |')
-    print('|' + '---|' * (len(cols) + 7))
+          ' first-attempt pair ms median | slide-tested pairs, median ms |')
+    print('|' + '---|' * (len(cols) + 8))
     for profile, r in rows.items():
         print(f'| {profile} | ' + ' | '.join(str(r[c[0]]) for c in cols)
               + f' | {r["verify_ms_median"]:.1f} / {r["verify_ms_max"]:.1f} | '
               f'{r["verify_cold_wall_ms"]:.1f} / {r["verify_cold_cpu_ms"]:.1f} | '
               f'{r["verify_warm_wall_ms"]:.1f} / {r["verify_warm_cpu_ms"]:.1f} | '
               f'{r["escalated"]} | {r["escalate_ms_median"]:.0f} | '
-              f'{r["first_attempt_ms_median"]:.0f} |')
+              f'{r["first_attempt_ms_median"]:.0f} | '
+              f'{r["slide_tested"]}, {r["slide_ms_median"]:.0f} |')
     for profile, rows_ in samples.items():
         if not rows_:
             continue

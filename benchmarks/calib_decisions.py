@@ -177,20 +177,119 @@ def run(profile: str, splits: list[str], log) -> list[dict]:
     return rows
 
 
+def _passes_new(row: dict, cfg) -> tuple[bool, str]:
+    """The decision of the new rules on one recorded row (the chosen pose): confidence and
+    free space as before, the slide test under min_constraint, ambiguity with tightness."""
+    from gpinet_ros.core.verification import fits_as_tightly, Verification
+
+    acc, eff = cfg.acceptance, cfg.effort
+    m = row.get('measurements')
+    if not m or row['confidence'] < acc.min_confidence:
+        return False, 'confidence'
+    if m['free_space_violation'] > acc.max_free_space:
+        return False, 'free space'
+    if (min(row['constraint_src'], row['constraint_tgt']) < acc.min_constraint
+            and not row.get('slide_left', np.inf) < acc.max_slide):
+        return False, 'degenerate'
+    if row['confidence'] < eff.sure_confidence:
+        chosen = Verification(row['confidence'], True, '', m)
+        for r in row.get('rivals', []):
+            rv = Verification(r['confidence'], r['accepted'], '',
+                              {k: r[k] for k in ('tight_share', 'matched')})
+            if (r['confidence'] > row['confidence'] - eff.ambiguity_margin
+                    and fits_as_tightly(rv, chosen, eff.ambiguity_tight_z)):
+                return False, 'ambiguous'
+    return True, ''
+
+
+def _z(r: dict, m: dict) -> float:
+    """Standard errors by which the rival's tight_share is below the chosen pose's."""
+    ta, tb = r['tight_share'], m['tight_share']
+    se = np.sqrt(ta * (1 - ta) / r['matched'] + tb * (1 - tb) / m['matched'])
+    return (tb - ta) / max(se, 1e-12)
+
+
+def summarize(profile: str, rows: list[dict], out) -> None:
+    """The evidence for acceptance.max_slide and the ambiguity rule, and the decisions of the
+    old and the new rules on these pairs."""
+    cfg = profile_config(profile)
+    acc, eff = cfg.acceptance, cfg.effort
+    out(f'## {profile}: {len(rows)} pairs ({sum(r["positive"] for r in rows)} with overlap)')
+    out(f'### slide test of every pose under min_constraint {acc.min_constraint} with '
+        f'confidence >= {acc.min_confidence} (the chosen pose and verification_sets.'
+        'candidates); share of the offset ICP leaves')
+    groups = {'correct, observable': [], 'correct, unobservable': [], 'wrong': []}
+    for r in rows:
+        for c in r.get('low_constraint_poses', []):
+            key = ('wrong' if not c['correct'] else 'correct, observable'
+                   if r.get('observable', True) else 'correct, unobservable')
+            groups[key].append((c['slide_left'], f'{r["pair"]} {c["source"]}'))
+    for key, vals in groups.items():
+        vals.sort()
+        out(f'- {key} ({len(vals)} poses): '
+            + ', '.join(f'{v:.3f}' for v, _ in vals))
+        if vals:
+            out(f'  smallest {vals[0][0]:.3f} ({vals[0][1]}), largest {vals[-1][0]:.3f} '
+                f'({vals[-1][1]})')
+    out(f'### ambiguity: chosen poses under sure_confidence {eff.sure_confidence} that pass '
+        f'the other tests, rivals within ambiguity_margin {eff.ambiguity_margin}; z = '
+        'standard errors by which the rival is looser (tight_share)')
+    for r in rows:
+        m = r.get('measurements')
+        ok, why = _passes_new(dict(r, rivals=[]), cfg)
+        if not ok or r['confidence'] >= eff.sure_confidence:
+            continue
+        close = [c for c in r.get('rivals', [])
+                 if c['confidence'] > r['confidence'] - eff.ambiguity_margin]
+        text = '; '.join(f'rival {"correct" if c["correct"] else "wrong"} conf '
+                         f'{c["confidence"]:.3f} tight {c["tight_share"]:.3f} z '
+                         f'{_z(c, m):+.1f}' for c in close) or 'no rival within the margin'
+        out(f'- {r["pair"]}: {"correct" if r["correct"] else "wrong"} conf '
+            f'{r["confidence"]:.3f} tight {m["tight_share"]:.3f}: {text} -> '
+            f'{"accepted" if _passes_new(r, cfg)[0] else "ambiguous"}')
+    out('### decisions on these pairs (the chosen pose of each pair)')
+    out('| rule | accepted correct | accepted wrong | rejected correct (unobservable) |')
+    out('|---|---|---|---|')
+    for name, decide in (('before (constraint veto, confidence margin)',
+                          lambda r: r['success']),
+                         ('new (slide test, tightness)', lambda r: _passes_new(r, cfg)[0])):
+        acc_ok = sum(decide(r) and r['correct'] for r in rows)
+        acc_bad = sum(decide(r) and not r['correct'] for r in rows)
+        rej = [r for r in rows if r['correct'] and not decide(r)]
+        unobs = sum(not r.get('observable', True) for r in rej)
+        out(f'| {name} | {acc_ok} | {acc_bad} | {len(rej)} ({unobs}) |')
+    for r in rows:
+        new = _passes_new(r, cfg)
+        if new[0] != r['success'] or (new[0] and not r['correct']):
+            out(f'- {r["pair"]} ({"correct" if r["correct"] else "wrong"}): before '
+                f'{"accepted" if r["success"] else "rejected"}, new '
+                f'{"accepted" if new[0] else "rejected (" + new[1] + ")"}')
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--splits', default='calib,calib_extra')
-    p.add_argument('--json', default='results/calib_decisions.json')
+    p.add_argument('--json', default='results/calib_decisions.json',
+                   help='the recorded rows; with --summary, read instead of run')
+    p.add_argument('--summary', action='store_true',
+                   help='only summarise the rows of --json (no registration)')
     args = p.parse_args(argv)
-    out = {}
+    if args.summary:
+        with open(args.json) as f:
+            out = json.load(f)
+    else:
+        out = {}
+        for profile in args.profiles.split(','):
+            print(f'{profile}:', file=sys.stderr)
+            out[profile] = run(profile, args.splits.split(','),
+                               lambda m: print(m, file=sys.stderr, flush=True))
+        if args.json:
+            with open(args.json, 'w') as f:
+                json.dump(out, f, indent=0, default=float)
     for profile in args.profiles.split(','):
-        print(f'{profile}:', file=sys.stderr)
-        out[profile] = run(profile, args.splits.split(','),
-                           lambda m: print(m, file=sys.stderr, flush=True))
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(out, f, indent=0, default=float)
+        if profile in out:
+            summarize(profile, out[profile], print)
     return 0
 
 

@@ -12,6 +12,13 @@ one (constraint 0.006, source side): none of its 3561 points has a normal within
 free direction, so the smallest eigenvalue (0.0033 per point) is normal noise; sliding the
 source along it by up to 0.4 m keeps the verifier's confidence at 0.98, and ICP started 5-40
 cm off along it does not come back. Its pose was right by chance; the veto is right.
+
+The score is a cheap gate, not the decision: normal noise puts a floor under the smallest
+eigenvalue, so a cloud that a few dozen facing points do pin down (a box face across the
+edge, a door frame) scores as low as a bare dihedral. A pose under acceptance.min_constraint
+is therefore put through slide_test: ICP restarted off along the weak motions must come back
+(acceptance.max_slide). On the calibration splits (benchmarks/calib_decisions.py) correct
+poses of observable pairs left at most 0.12 of the offset (one 0.36), wrong poses 0.44 or more.
 """
 
 from __future__ import annotations

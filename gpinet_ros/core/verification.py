@@ -167,7 +167,8 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     constraint (core/degeneracy.py, the smaller of both clouds), matched (pairs in all),
     slide_left (only for a pose under acceptance.min_constraint that passes the other tests:
     core/degeneracy.slide_test, the share of an offset along the weak motions that ICP
-    leaves; the pose is degenerate when it is acceptance.max_slide or more).
+    leaves; the pose is degenerate when it is acceptance.max_slide or more; slide_ms its
+    time, part of time_ms).
     """
     t0 = time.perf_counter()
     acc = config.acceptance
@@ -212,8 +213,10 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         if acc.max_slide > 0 and config.refine.icp != 'none' and rest_ok:
             # near the gate only: does the geometry pin the pose down along its weak motions?
             shift = 2.0 / 3.0 * config.refine.max_correspondence_distance
+            t_slide = time.perf_counter()
             left, which = slide_test(src, tgt, T, config, stop_at=acc.max_slide)
             m['slide_left'] = left
+            m['slide_ms'] = 1e3 * (time.perf_counter() - t_slide)
             degenerate = '' if left < acc.max_slide else (
                 f'{degenerate}, and ICP started {shift:.2f} m off along the {which} '
                 f'does not come back: {left:.2f} of the offset left >= acceptance.max_slide '
