@@ -48,9 +48,12 @@ def today_registrator(profile: str) -> Registrator:
                            'effort.sure_confidence': 0.0})))
 
 
-def run_profile(profile: str, log, split: str = 'test',
-                judge_poses: bool = True) -> tuple[dict, list]:
-    reg, old = Registrator(profile_config(profile)), today_registrator(profile)
+def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True,
+                time_budget_ms: float | None = None) -> tuple[dict, list]:
+    cfg = profile_config(profile)
+    if time_budget_ms is not None:
+        cfg = with_overrides(cfg, {'effort.time_budget_ms': time_budget_ms})
+    reg, old = Registrator(cfg), today_registrator(profile)
     eff = reg.config.effort
     rng = np.random.default_rng(1)
     counts = dict.fromkeys(['pairs', 'positives', 'accepted_correct', 'accepted_wrong',
@@ -180,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--split', default='test', choices=('test', 'fresh'))
+    p.add_argument('--time-budget-ms', type=float, default=None,
+                   help="override effort.time_budget_ms (wall time): on a machine slowed by "
+                   "other jobs the default budget ends the escalation earlier than on a quiet "
+                   "one, so the decisions depend on the load; a larger budget lets the steps "
+                   "run that a quiet machine runs")
     p.add_argument('--plot', default='results/verification_calibration.png',
                    help="calibration plot of all judged poses ('' = judge only the "
                    "pipeline's result per pair, no plot: faster)")
@@ -189,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'{profile}:', file=sys.stderr)
         rows[profile], samples[profile] = run_profile(
             profile, lambda m: print(m, file=sys.stderr, flush=True), args.split,
-            bool(args.plot))
+            bool(args.plot), args.time_budget_ms)
     cols = [('pairs', 'pairs'), ('positives', 'pos'), ('accepted_correct', 'acc-ok'),
             ('accepted_wrong', 'acc-bad'), ('rejected_correct', 'rej-ok'),
             ('rejected_correct_degenerate', 'rej-ok degen'), ('unobservable', 'unobs'),
