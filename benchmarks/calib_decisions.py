@@ -177,21 +177,13 @@ def run(profile: str, splits: list[str], log) -> list[dict]:
     return rows
 
 
-def _as_tight(r: dict, m: dict, z: float) -> bool:
-    """The withdrawn ambiguity condition: the rival's tight_share is not below the chosen
-    pose's by more than z standard errors (binomial shares over their `matched` pairs)."""
-    ta, tb = r['tight_share'], m['tight_share']
-    se = np.sqrt(ta * (1 - ta) / r['matched'] + tb * (1 - tb) / m['matched'])
-    return ta >= tb - z * se
-
-
-def _passes_new(row: dict, cfg, tight_z: float | None = None,
-                slide: bool = True) -> tuple[bool, str]:
+def _passes_new(row: dict, cfg, tight: bool = True, slide: bool = True) -> tuple[bool, str]:
     """The decision on one recorded row (the chosen pose): confidence and free space, under
     min_constraint the slide test (slide False: the constraint score alone vetoes, the rule
-    before), the ambiguity margin; with tight_z, a rival within the margin counts only when
-    it fits about as tightly (the rule tried and withdrawn: it accepted a wrong pose on the
-    test split, doc/results.md)."""
+    before), the ambiguity margin, and (tight) a rival within the margin counts only when it
+    fits about as tightly (verification.fits_as_tightly, effort.ambiguity_tight_z)."""
+    from gpinet_ros.core.verification import fits_as_tightly, Verification
+
     acc, eff = cfg.acceptance, cfg.effort
     m = row.get('measurements')
     if not m or row['confidence'] < acc.min_confidence:
@@ -202,9 +194,12 @@ def _passes_new(row: dict, cfg, tight_z: float | None = None,
             and not (slide and row.get('slide_left', np.inf) < acc.max_slide)):
         return False, 'degenerate'
     if row['confidence'] < eff.sure_confidence:
+        chosen = Verification(row['confidence'], True, '', m)
         for r in row.get('rivals', []):
+            rv = Verification(r['confidence'], r['accepted'], '',
+                              {k: r[k] for k in ('tight_share', 'matched')})
             if (r['confidence'] > row['confidence'] - eff.ambiguity_margin
-                    and (tight_z is None or _as_tight(r, m, tight_z))):
+                    and (not tight or fits_as_tightly(rv, chosen, eff.ambiguity_tight_z))):
                 return False, 'ambiguous'
     return True, ''
 
@@ -254,16 +249,17 @@ def summarize(profile: str, rows: list[dict], out) -> None:
                          f'{_z(c, m):+.1f}' for c in close) or 'no rival within the margin'
         out(f'- {r["pair"]}: {"correct" if r["correct"] else "wrong"} conf '
             f'{r["confidence"]:.3f} tight {m["tight_share"]:.3f}: {text} -> margin: '
-            f'{"accepted" if _passes_new(r, cfg)[0] else "ambiguous"}, with tightness: '
-            f'{"accepted" if _passes_new(r, cfg, 2.0)[0] else "ambiguous"}')
+            f'{"accepted" if _passes_new(r, cfg, tight=False)[0] else "ambiguous"}, with '
+            f'tightness: {"accepted" if _passes_new(r, cfg)[0] else "ambiguous"}')
     out('### decisions on these pairs (the chosen pose of each pair)')
     out('| rule | accepted correct | accepted wrong | rejected correct (unobservable) |')
     out('|---|---|---|---|')
     rules = (('before: constraint veto, confidence margin',
-              lambda r: _passes_new(r, cfg, slide=False)[0]),
-             ('new: slide test, confidence margin', lambda r: _passes_new(r, cfg)[0]),
-             ('withdrawn: slide test, margin and tightness (z 2)',
-              lambda r: _passes_new(r, cfg, 2.0)[0]))
+              lambda r: _passes_new(r, cfg, tight=False, slide=False)[0]),
+             ('slide test, confidence margin',
+              lambda r: _passes_new(r, cfg, tight=False)[0]),
+             (f'new: slide test, margin and tightness (z {eff.ambiguity_tight_z:g})',
+              lambda r: _passes_new(r, cfg)[0]))
     for name, decide in rules:
         acc_ok = sum(decide(r) and r['correct'] for r in rows)
         acc_bad = sum(decide(r) and not r['correct'] for r in rows)
@@ -271,14 +267,14 @@ def summarize(profile: str, rows: list[dict], out) -> None:
         unobs = sum(not r.get('observable', True) for r in rej)
         out(f'| {name} | {acc_ok} | {acc_bad} | {len(rej)} ({unobs}) |')
     for r in rows:
-        old = _passes_new(r, cfg, slide=False)
-        new, tight = _passes_new(r, cfg), _passes_new(r, cfg, 2.0)
-        if new[0] != old[0] or tight[0] != old[0] or (new[0] and not r['correct']):
+        old = _passes_new(r, cfg, tight=False, slide=False)
+        margin, new = _passes_new(r, cfg, tight=False), _passes_new(r, cfg)
+        if margin[0] != old[0] or new[0] != old[0] or (new[0] and not r['correct']):
             out(f'- {r["pair"]} ({"correct" if r["correct"] else "wrong"}'
                 f'{"" if r.get("observable", True) else ", unobservable"}): before '
-                f'{"accepted" if old[0] else "rejected (" + old[1] + ")"}, new '
-                f'{"accepted" if new[0] else "rejected (" + new[1] + ")"}, withdrawn '
-                f'{"accepted" if tight[0] else "rejected (" + tight[1] + ")"}')
+                f'{"accepted" if old[0] else "rejected (" + old[1] + ")"}, slide test '
+                f'{"accepted" if margin[0] else "rejected (" + margin[1] + ")"}, new '
+                f'{"accepted" if new[0] else "rejected (" + new[1] + ")"}')
 
 
 def main(argv: list[str] | None = None) -> int:

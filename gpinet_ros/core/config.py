@@ -175,6 +175,11 @@ class EffortConfig:
     ambiguity_margin: float = _param(0.2, 'reject as ambiguous when a distinct rival verifies '
                                           'within this confidence of the chosen pose',
                                      0.0, 1.0)
+    ambiguity_tight_z: float = _param(2.0, 'a rival within ambiguity_margin makes the pose '
+                                           'ambiguous only when it fits about as tightly: its '
+                                           'tight_share at most this many standard errors '
+                                           "below the chosen pose's (large = confidence "
+                                           'alone)', 0.0, 1000.0)
     top_k: int = _param(1, 'distinct verified hypotheses to return '
                            '(RegistrationResult.alternatives); > 1 verifies rivals always',
                         1, 100)

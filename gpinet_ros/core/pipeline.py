@@ -23,7 +23,7 @@ from .nsm import (pairwise_distance, refine_pose, select_seeds, spatial_compatib
                   spectral_scores, two_stage_nsm)
 from .refine import icp_refine
 from .resources import share_path
-from .verification import Verification, verify
+from .verification import Verification, fits_as_tightly, verify
 
 
 class InlierScorer(Protocol):
@@ -457,14 +457,21 @@ class Registrator:
         acc, eff = self.config.acceptance, self.config.effort
         others = [c for c in rivals if c is not cand and distinct(
             c.transform, cand.transform, eff.distinct_deg, eff.distinct_m)]
-        rival = max(others, key=_conf) if others else None
-        if (success and v.confidence < eff.sure_confidence and rival is not None
-                and _conf(rival) > v.confidence - eff.ambiguity_margin):
+        # A rival makes the pose ambiguous when it verifies about as well (within
+        # effort.ambiguity_margin) and fits about as tightly (fits_as_tightly): a wrong pose
+        # that slides along a room's walls gains overlap from chance partners, not tightness.
+        close = [c for c in others if _conf(c) > v.confidence - eff.ambiguity_margin
+                 and fits_as_tightly(c.verification, v, eff.ambiguity_tight_z)]
+        rival = max(close, key=_conf) if close else None
+        if success and v.confidence < eff.sure_confidence and rival is not None:
             d_rot, d_trans = pose_errors(rival.transform, cand.transform)
             success = False
+            mr = rival.verification.measurements
             text = (f'ambiguous: a distinct pose ({d_rot:.0f} deg, {d_trans:.2f} m away) '
                     f'verifies with confidence {_conf(rival):.3f} against {v.confidence:.3f} '
-                    f'(effort.ambiguity_margin {eff.ambiguity_margin})')
+                    f'(effort.ambiguity_margin {eff.ambiguity_margin}) and fits as tightly '
+                    f'(tight share {mr.get("tight_share", float("nan")):.3f} against '
+                    f'{v.measurements.get("tight_share", float("nan")):.3f})')
         elif success:
             text = f'ok (confidence {v.confidence:.3f})'
         elif (constraint < acc.min_constraint and 'degenerate' not in v.reason

@@ -138,6 +138,19 @@ def confidence_from(m: dict, profile: str) -> float:
     return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
 
 
+def fits_as_tightly(rival: Verification, chosen: Verification, z: float) -> bool:
+    """Whether the rival pose's pairs are about as tight as the chosen pose's: its
+    tight_share is not below the chosen one's by more than z standard errors of the
+    difference (each share a binomial proportion over its `matched` pairs). A rival without
+    measurements (pre-filtered) counts as tight: the caller judges it by confidence alone."""
+    a, b = rival.measurements, chosen.measurements
+    if not a or not b or not a.get('matched') or not b.get('matched'):
+        return True
+    ta, tb = a['tight_share'], b['tight_share']
+    se = math.sqrt(ta * (1 - ta) / a['matched'] + tb * (1 - tb) / b['matched'])
+    return ta >= tb - z * se
+
+
 def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
            config: GPINetConfig) -> Verification:
     """Judge T_target_source (maps src points into tgt's frame) on the dense clouds.

@@ -13,7 +13,7 @@ from gpinet_ros.core.config import profile_config, with_overrides
 from gpinet_ros.core.degeneracy import slide_test
 from gpinet_ros.core.geometry import axis_angle_matrix, make_transform
 from gpinet_ros.core.pipeline import _Attempt, _Candidate, Registrator
-from gpinet_ros.core.verification import Verification, verify
+from gpinet_ros.core.verification import fits_as_tightly, Verification, verify
 from gpinet_ros.learning import verification_sets as sets
 from shapes import DEGENERATE
 
@@ -235,9 +235,44 @@ def test_slide_test_proves_nothing_on_a_copy(indoor):
     assert slide_test(src, tgt, T, indoor.config) == (1.0, 'copy')
 
 
-def _verified(conf):
-    return Verification(conf, True, '', {'tight_share': 0.93, 'matched': 3000.0,
+def _verified(conf, tight, matched=3000):
+    return Verification(conf, True, '', {'tight_share': tight, 'matched': float(matched),
                                          'constraint': 0.3})
+
+
+def test_fits_as_tightly_allows_for_the_sampling_noise():
+    chosen = _verified(0.9, 0.93)
+    assert fits_as_tightly(_verified(0.9, 0.95), chosen, 2.0)       # tighter
+    assert fits_as_tightly(_verified(0.9, 0.925), chosen, 2.0)      # within ~1 s.e.
+    assert not fits_as_tightly(_verified(0.9, 0.88), chosen, 2.0)   # ~7 s.e. looser
+    assert fits_as_tightly(_verified(0.9, 0.88), chosen, 1000.0)    # confidence alone
+    assert not fits_as_tightly(_verified(0.9, 0.91, matched=100000), chosen, 2.0)
+    assert fits_as_tightly(Verification(0.0, False, 'pre-filter', {}), chosen, 2.0)
+
+
+@pytest.mark.parametrize('rival_conf,rival_tight,ambiguous', [
+    (0.88, 0.93, True),      # about as confident and as tight: a symmetric scene
+    (0.88, 0.80, False),     # as confident, but its pairs spread: chance partners
+    (0.60, 0.95, False),     # as tight, but far less confident
+])
+def test_ambiguity_needs_a_rival_about_as_confident_and_as_tight(indoor, rival_conf,
+                                                                 rival_tight, ambiguous):
+    """Registrator's ambiguity rule on a chosen pose under effort.sure_confidence and one
+    distinct rival (1 m away)."""
+    eff = indoor.config.effort
+    assert 0.9 < eff.sure_confidence and 0.88 > 0.9 - eff.ambiguity_margin > 0.6
+    clouds = SimpleNamespace(constraint=0.3)
+
+    def candidate(v, t):
+        return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
+                          np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
+
+    chosen = candidate(_verified(0.9, 0.93), 0.0)
+    rival = candidate(_verified(rival_conf, rival_tight), 1.0)
+    best = _Attempt('first', clouds, clouds, chosen.corr, None, chosen)
+    res = indoor._result(best, [best], [rival], {})
+    assert res.success is not ambiguous, res.message
+    assert ('ambiguous' in res.message) is ambiguous
 
 
 @pytest.mark.parametrize('chosen_conf,rival_conf,ambiguous', [
@@ -246,9 +281,9 @@ def _verified(conf):
     (0.97, 0.96, False),     # sure (>= effort.sure_confidence): rivals are not consulted
 ])
 def test_ambiguity_rule(indoor, chosen_conf, rival_conf, ambiguous):
-    """Registrator's ambiguity rule on a chosen pose and one distinct rival (1 m away): the
-    pose is rejected as ambiguous when it is under effort.sure_confidence and the rival
-    verifies within effort.ambiguity_margin of it."""
+    """Registrator's ambiguity rule on a chosen pose and one distinct rival (1 m away) that
+    fits as tightly: the pose is rejected as ambiguous when it is under
+    effort.sure_confidence and the rival verifies within effort.ambiguity_margin of it."""
     eff = indoor.config.effort
     assert 0.90 < eff.sure_confidence < 0.97 and 0.88 > 0.9 - eff.ambiguity_margin > 0.6
     clouds = SimpleNamespace(constraint=0.3)
@@ -257,8 +292,8 @@ def test_ambiguity_rule(indoor, chosen_conf, rival_conf, ambiguous):
         return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
                           np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
 
-    chosen = candidate(_verified(chosen_conf), 0.0)
-    rival = candidate(_verified(rival_conf), 1.0)
+    chosen = candidate(_verified(chosen_conf, 0.93), 0.0)
+    rival = candidate(_verified(rival_conf, 0.93), 1.0)
     best = _Attempt('first', clouds, clouds, chosen.corr, None, chosen)
     res = indoor._result(best, [best], [rival], {})
     assert res.success is not ambiguous, res.message
