@@ -205,11 +205,11 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         m['free_space_violation'] = share
     conf = confidence_from(m, config.profile)
     degenerate = ''
-    if m['constraint'] < acc.min_constraint:
+    if round(m['constraint'], 4) < acc.min_constraint:     # the reported (rounded) values
         degenerate = (f'degenerate geometry (constraint {m["constraint"]:.3f} < '
                       f'acceptance.min_constraint {acc.min_constraint}')
         rest_ok = (conf >= acc.min_confidence
-                   and m['free_space_violation'] <= acc.max_free_space)
+                   and round(m['free_space_violation'], 4) <= acc.max_free_space)
         if acc.max_slide > 0 and config.refine.icp != 'none' and rest_ok:
             # near the gate only: does the geometry pin the pose down along its weak motions?
             shift = 2.0 / 3.0 * config.refine.max_correspondence_distance
@@ -217,10 +217,15 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
             left, which = slide_test(src, tgt, T, config, stop_at=acc.max_slide)
             m['slide_left'] = left
             m['slide_ms'] = 1e3 * (time.perf_counter() - t_slide)
-            degenerate = '' if left < acc.max_slide else (
-                f'{degenerate}, and ICP started {shift:.2f} m off along the {which} '
-                f'does not come back: {left:.2f} of the offset left >= acceptance.max_slide '
-                f'{acc.max_slide}')
+            if which == 'copy':
+                degenerate += ('; the source repeats the target\'s sampling, so the slide '
+                               'test cannot tell')
+            elif left < acc.max_slide:
+                degenerate = ''
+            else:
+                degenerate += (f', and ICP started {shift:.2f} m off along the {which} '
+                               f'does not come back: {left:.2f} of the offset left >= '
+                               f'acceptance.max_slide {acc.max_slide}')
         degenerate += ': plane, line or corridor)' if degenerate else ''
     m = {k: round(float(v), 4) for k, v in m.items()}
     reasons = [degenerate] if degenerate else []
