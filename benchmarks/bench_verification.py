@@ -34,9 +34,11 @@ from gpinet_ros.learning.verification_sets import (candidates, is_correct, label
                                                    observable)
 
 TODAY = {'indoor': {'acceptance.min_inliers': 12, 'acceptance.min_inlier_ratio': 0.02,
-                    'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0},
+                    'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0,
+                    'acceptance.max_slide': 0.0},
          'outdoor': {'acceptance.min_inliers': 20, 'acceptance.min_inlier_ratio': 0.01,
-                     'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0}}
+                     'acceptance.min_constraint': 0.05, 'acceptance.max_free_space': 1.0,
+                     'acceptance.max_slide': 0.0}}
 
 
 def today_registrator(profile: str) -> Registrator:
@@ -46,9 +48,12 @@ def today_registrator(profile: str) -> Registrator:
                            'effort.sure_confidence': 0.0})))
 
 
-def run_profile(profile: str, log, split: str = 'test',
-                judge_poses: bool = True) -> tuple[dict, list]:
-    reg, old = Registrator(profile_config(profile)), today_registrator(profile)
+def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True,
+                time_budget_ms: float | None = None) -> tuple[dict, list]:
+    cfg = profile_config(profile)
+    if time_budget_ms is not None:
+        cfg = with_overrides(cfg, {'effort.time_budget_ms': time_budget_ms})
+    reg, old = Registrator(cfg), today_registrator(profile)
     eff = reg.config.effort
     rng = np.random.default_rng(1)
     counts = dict.fromkeys(['pairs', 'positives', 'accepted_correct', 'accepted_wrong',
@@ -58,6 +63,7 @@ def run_profile(profile: str, log, split: str = 'test',
                             'rejected_correct_degenerate', 'unobservable',
                             'rejected_correct_unobservable'], 0)
     verify_ms, escalate_ms, first_ms, samples, verify_cost = [], [], [], [], []
+    slide_ms = []
     for pair in labelled_pairs(profile, split):
         src, tgt = reg.features(pair.src), reg.features(pair.tgt)
         t0 = time.perf_counter()
@@ -87,6 +93,8 @@ def run_profile(profile: str, log, split: str = 'test',
         counts['lost_vs_today'] += ref.success and ref_ok and not (res.success and ok)
         if res.verification is not None:
             verify_ms.append(res.timings_ms.get('verify', res.verification.time_ms))
+            if 'slide_ms' in res.verification.measurements:
+                slide_ms.append(res.verification.measurements['slide_ms'])
             verify_cost.append(verify_cpu(pair, reg, res.transform))
         esc = sum(v for k, v in res.timings_ms.items() if k.startswith('escalate_'))
         if len(res.attempts) > 1:
@@ -105,6 +113,8 @@ def run_profile(profile: str, log, split: str = 'test',
     cost = np.array(verify_cost) if verify_cost else np.full((1, 4), np.nan)
     counts['verify_cold_wall_ms'], counts['verify_cold_cpu_ms'] = np.median(cost[:, :2], 0)
     counts['verify_warm_wall_ms'], counts['verify_warm_cpu_ms'] = np.median(cost[:, 2:], 0)
+    counts['slide_tested'] = len(slide_ms)
+    counts['slide_ms_median'] = float(np.median(slide_ms)) if slide_ms else 0.0
     counts['escalated'] = len(escalate_ms)
     counts['escalate_ms_median'] = float(np.median(escalate_ms)) if escalate_ms else 0.0
     counts['first_attempt_ms_median'] = float(np.median(first_ms)) if first_ms else 0.0
@@ -173,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--split', default='test', choices=('test', 'fresh'))
+    p.add_argument('--time-budget-ms', type=float, default=None,
+                   help="override effort.time_budget_ms (wall time): on a machine slowed by "
+                   "other jobs the default budget ends the escalation earlier than on a quiet "
+                   "one, so the decisions depend on the load; a larger budget lets the steps "
+                   "run that a quiet machine runs")
     p.add_argument('--plot', default='results/verification_calibration.png',
                    help="calibration plot of all judged poses ('' = judge only the "
                    "pipeline's result per pair, no plot: faster)")
@@ -182,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'{profile}:', file=sys.stderr)
         rows[profile], samples[profile] = run_profile(
             profile, lambda m: print(m, file=sys.stderr, flush=True), args.split,
-            bool(args.plot))
+            bool(args.plot), args.time_budget_ms)
     cols = [('pairs', 'pairs'), ('positives', 'pos'), ('accepted_correct', 'acc-ok'),
             ('accepted_wrong', 'acc-bad'), ('rejected_correct', 'rej-ok'),
             ('rejected_correct_degenerate', 'rej-ok degen'), ('unobservable', 'unobs'),
@@ -193,15 +208,16 @@ def main(argv: list[str] | None = None) -> int:
     print('| profile | ' + ' | '.join(c[1] for c in cols)
           + ' | verify ms in the run, median / max | verify best-of-5 new pair wall / CPU ms'
           ' | seen clouds wall / CPU ms | escalated pairs | escalation ms median |'
-          ' first-attempt pair ms median |')
-    print('|' + '---|' * (len(cols) + 7))
+          ' first-attempt pair ms median | slide-tested pairs, median ms |')
+    print('|' + '---|' * (len(cols) + 8))
     for profile, r in rows.items():
         print(f'| {profile} | ' + ' | '.join(str(r[c[0]]) for c in cols)
               + f' | {r["verify_ms_median"]:.1f} / {r["verify_ms_max"]:.1f} | '
               f'{r["verify_cold_wall_ms"]:.1f} / {r["verify_cold_cpu_ms"]:.1f} | '
               f'{r["verify_warm_wall_ms"]:.1f} / {r["verify_warm_cpu_ms"]:.1f} | '
               f'{r["escalated"]} | {r["escalate_ms_median"]:.0f} | '
-              f'{r["first_attempt_ms_median"]:.0f} |')
+              f'{r["first_attempt_ms_median"]:.0f} | '
+              f'{r["slide_tested"]}, {r["slide_ms_median"]:.0f} |')
     for profile, rows_ in samples.items():
         if not rows_:
             continue
