@@ -268,25 +268,35 @@ def _try_synthetic(profile: str, seed: int, overlap: tuple[float, float]):
         return None
 
 
-def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+def _indoor_positives(tag: str, seed: int, rotations: int, rooms: range,
+                      want: set | None) -> Iterator[LabelledPair]:
+    """Hard indoor positives of one stream: the 3DMatch pair under `rotations` uniform SO(3)
+    rotations (generator seed), 6 crops to 10-30% overlap, each also rotated (seed + 20), and
+    the synthetic rooms of the given seeds, 30-90% overlap as in the other splits, rotated
+    (seed + 30). `tag` suffixes the 3DMatch names (f: fresh, c: calib_extra)."""
     src, tgt, T = threedmatch()
-    rng = np.random.default_rng(1010)
-    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_f{k}' for k in range(6)],
+    rng = np.random.default_rng(seed)
+    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_{tag}{k}' for k in range(rotations)],
                                 lambda: uniform_rotation(rng), want)
     for k in range(6):
-        crop_rng = np.random.default_rng([1030, k])
-        if _keep(f'3dmatch/crop_f{k}', want):
+        crop_rng = np.random.default_rng([seed + 20, k])
+        if _keep(f'3dmatch/crop_{tag}{k}', want):
             s = crop_to_overlap(src, tgt, T, 0.10, 0.30, crop_rng, 0.05)
             if s is not None:
                 s2, Tk = _rotated(s, T, uniform_rotation(crop_rng))
-                yield LabelledPair(f'3dmatch/crop_f{k}', 'indoor', s2, tgt, Tk, 'cropped')
-    for seed in range(500, 524):        # 30-90% overlap, as in the other splits (see there)
-        if _keep(f'room/{seed}', want):
-            p = _try_synthetic('indoor', seed, (0.3, 0.9))
+                yield LabelledPair(f'3dmatch/crop_{tag}{k}', 'indoor', s2, tgt, Tk, 'cropped')
+    for room in rooms:
+        if _keep(f'room/{room}', want):
+            p = _try_synthetic('indoor', room, (0.3, 0.9))
             if p is not None:
-                R = uniform_rotation(np.random.default_rng([1040, seed]))
+                R = uniform_rotation(np.random.default_rng([seed + 30, room]))
                 s, Tk = _rotated(p.src, p.T_target_source, R)
-                yield LabelledPair(f'room/{seed}', 'indoor', s, p.tgt, Tk, 'synthetic')
+                yield LabelledPair(f'room/{room}', 'indoor', s, p.tgt, Tk, 'synthetic')
+
+
+def fresh_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    src, tgt, _ = threedmatch()
+    yield from _indoor_positives('f', 1010, 6, range(500, 524), want)
     # no overlap
     scans = None
     for i in range(2, 6):
@@ -365,24 +375,7 @@ def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
 # decision rules' thresholds (benchmarks/calib_decisions.py), like 'calib'.
 
 def extra_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
-    src, tgt, T = threedmatch()
-    rng = np.random.default_rng(2010)
-    yield from _rotated_3dmatch(src, tgt, T, [f'3dmatch/so3_c{k}' for k in range(4)],
-                                lambda: uniform_rotation(rng), want)
-    for k in range(6):
-        crop_rng = np.random.default_rng([2030, k])
-        if _keep(f'3dmatch/crop_c{k}', want):
-            s = crop_to_overlap(src, tgt, T, 0.10, 0.30, crop_rng, 0.05)
-            if s is not None:
-                s2, Tk = _rotated(s, T, uniform_rotation(crop_rng))
-                yield LabelledPair(f'3dmatch/crop_c{k}', 'indoor', s2, tgt, Tk, 'cropped')
-    for seed in range(700, 760):        # 30-90% overlap, as in the other splits
-        if _keep(f'room/{seed}', want):
-            p = _try_synthetic('indoor', seed, (0.3, 0.9))
-            if p is not None:
-                R = uniform_rotation(np.random.default_rng([2040, seed]))
-                s, Tk = _rotated(p.src, p.T_target_source, R)
-                yield LabelledPair(f'room/{seed}', 'indoor', s, p.tgt, Tk, 'synthetic')
+    yield from _indoor_positives('c', 2010, 4, range(700, 760), want)
     # no overlap
     yield from _two_scenes('indoor', 'rooms', (760, 762, 764), (0.3, 0.9), want)
     for seed in (766, 767, 768, 769):
