@@ -329,16 +329,24 @@ def _two_scenes(profile: str, kind: str, seeds: tuple[int, ...], overlap: tuple[
                 yield LabelledPair(name, profile, a.src, b.tgt, None, 'no_overlap')
 
 
-def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+def _kitti_yaw_pairs(tag: str, seed: int, span: int,
+                     want: set | None) -> Iterator[LabelledPair]:
+    """KITTI clip pairs up to span - 1 scans apart, the source turned about z by a random yaw
+    (generator seed); `tag` suffixes the names (f: fresh, c: calib_extra)."""
     scans, ref = kitti()
     for i in range(len(scans)):
-        for j in range(i + 1, min(len(scans), i + 4)):
-            name = f'kitti/{j}_to_{i}_yaw_f'
+        for j in range(i + 1, min(len(scans), i + span)):
+            name = f'kitti/{j}_to_{i}_yaw_{tag}'
             if _keep(name, want):
-                R = rotation_about_random_axis(np.random.default_rng([1020, i, j]), 180.0,
+                R = rotation_about_random_axis(np.random.default_rng([seed, i, j]), 180.0,
                                                axis=np.array([0.0, 0.0, 1.0]))
                 s, Tk = _rotated(scans[j], kitti_pose(ref, j, i), R)
                 yield LabelledPair(name, 'outdoor', s, scans[i], Tk, 'yaw')
+
+
+def fresh_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
+    yield from _kitti_yaw_pairs('f', 1020, 4, want)
+    scans, ref = kitti()
     ms, P = mulran()
     for gap in (4, 9, 14):                      # ~5, 11, 16 m apart
         for i in range(0, len(ms) - gap, 3):
@@ -389,15 +397,7 @@ def extra_indoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
 
 
 def extra_outdoor_pairs(want: set | None = None) -> Iterator[LabelledPair]:
-    scans, ref = kitti()
-    for i in range(len(scans)):
-        for j in range(i + 1, min(len(scans), i + 3)):
-            name = f'kitti/{j}_to_{i}_yaw_c'
-            if _keep(name, want):
-                R = rotation_about_random_axis(np.random.default_rng([2020, i, j]), 180.0,
-                                               axis=np.array([0.0, 0.0, 1.0]))
-                s, Tk = _rotated(scans[j], kitti_pose(ref, j, i), R)
-                yield LabelledPair(name, 'outdoor', s, scans[i], Tk, 'yaw')
+    yield from _kitti_yaw_pairs('c', 2020, 3, want)
     for seed in range(800, 824):
         if _keep(f'street/{seed}', want):
             p = _try_synthetic('outdoor', seed, (0.2, 0.9))
