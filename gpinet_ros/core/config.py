@@ -8,6 +8,7 @@ so every one of them can be a ROS parameter; sentinels replace None (documented 
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -325,14 +326,20 @@ def get_field(config: Any, dotted: str) -> Any:
     return config
 
 
+_EXPONENT_FLOAT = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
+
+
 def _coerce(name: str, value: Any, current: Any) -> Any:
-    """Cast value to the type of the field it replaces; ints are accepted for floats."""
+    """Cast value to the type of the field it replaces; ints are accepted for floats, and so
+    are exponent strings such as '1e-4', which YAML 1.1 (PyYAML) reads as text."""
     kind = type(current)
     if kind is bool:
         if isinstance(value, bool):
             return value
     elif kind is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
             return float(value)
     elif kind is int:
         if isinstance(value, int) and not isinstance(value, bool):

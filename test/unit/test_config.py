@@ -26,6 +26,10 @@ def test_overrides_are_typed_and_checked():
         with_overrides(cfg, {'nsm.k1': 2.5})
     with pytest.raises(ValueError, match='expected bool'):
         with_overrides(cfg, {'correspondences.mutual': 1})
+    # PyYAML reads 1e-4 (no dot) as a string; it is still a float literal
+    assert with_overrides(cfg, dict([parse_override('nsm.sigma_d=1e-4')])).nsm.sigma_d == 1e-4
+    with pytest.raises(ValueError, match='expected float'):
+        with_overrides(cfg, {'nsm.sigma_d': 'e-4'})
 
 
 def test_validate_names_the_bad_field():
