@@ -44,7 +44,8 @@ def main() -> int:
     args = p.parse_args()
     overrides = dict(parse_override(s) for s in args.set)
     overrides['estimator.method'] = args.method
-    stages = ('preprocess', 'normals', 'fpfh', 'match', 'front_end', 'estimate', 'icp', 'total')
+    stages = ('preprocess', 'normals', 'fpfh', 'match', 'front_end', 'estimate', 'icp', 'total',
+              'untimed %')
     print(f'# {platform.processor() or platform.machine()}, {__import__("os").cpu_count()} cores,'
           f' method {args.method}, median of {args.repeat} runs, ms')
     print(f'| pair | {" | ".join(stages)} | RE deg | TE cm |')
@@ -67,6 +68,10 @@ def main() -> int:
             rows['estimate'].append(t['estimate'])
             rows['icp'].append(t['icp'])
             rows['total'].append(total)
+            # the part of the call no stage reports (result assembly, Python overhead): the
+            # stages must cover most of it, or a stage is missing from the timings
+            covered = t['total'] - sum(v for k, v in t.items() if k.startswith('tgt_'))
+            rows['untimed %'].append(100.0 * (1.0 - covered / total))
         re, te = res.errors(T_gt)
         cells = ' | '.join(f'{statistics.median(rows[s]):.0f}' for s in stages)
         print(f'| {name} ({len(res.correspondences)} corr) | {cells} | {re:.2f} | '

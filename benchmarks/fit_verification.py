@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
-"""Fit the logistic model of core/verification.py on the calibration split (never the test).
+"""Fit the logistic model of core/verification.py on the calibration splits (never test or fresh).
 
     python benchmarks/fit_verification.py [--profiles indoor,outdoor] [--out results/]
+                                          [--splits calib,calib_extra]
 
-For every calibration pair (gpinet_ros.learning.verification_sets, split 'calib') the poses
+For every calibration pair (gpinet_ros.learning.verification_sets, splits 'calib' and
+'calib_extra'; never 'test' or 'fresh') the poses
 the verifier must judge are generated and refined like the pipeline's (the best distinct NSM
 hypotheses, the truth, the truth perturbed beyond the success thresholds), measured by
 verify() and labelled correct / wrong by the success thresholds (effort.distinct_deg / _m).
@@ -49,7 +51,7 @@ def fit_logistic(X: np.ndarray, y: np.ndarray, l2: float = 0.05,
 
 def collect(profile: str, split: str, log=print) -> list:
     reg = Registrator(profile_config(profile))
-    rng = np.random.default_rng(0 if split == 'calib' else 1)
+    rng = np.random.default_rng({'calib': 0, 'calib_extra': 2}.get(split, 1))
     out = []
     for pair in labelled_pairs(profile, split):
         t0 = time.perf_counter()
@@ -65,16 +67,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--out', default='results')
     p.add_argument('--l2', type=float, default=0.05)
+    p.add_argument('--splits', default='calib,calib_extra',
+                   help="calibration splits (comma-separated); 'test' and 'fresh' are refused")
     args = p.parse_args(argv)
+    splits = args.splits.split(',')
+    if {'test', 'fresh'} & set(splits):
+        p.error('the test and fresh splits judge the fit; they are not fitted on')
     Path(args.out).mkdir(parents=True, exist_ok=True)
     for profile in args.profiles.split(','):
         print(f'{profile}: collecting calibration poses', file=sys.stderr)
-        samples = collect(profile, 'calib')
+        samples = [c for split in splits for c in collect(profile, split)]
         X = np.array([model_inputs(c.measurements) for c in samples if c.measurements])
         y = np.array([float(c.correct) for c in samples if c.measurements])
         b = fit_logistic(X, y, args.l2)
         conf = 1.0 / (1.0 + np.exp(-(b[0] + X @ b[1:])))
-        print(f'# {profile}: {len(y)} poses ({int(y.sum())} correct) from the calib split; '
+        print(f'# {profile}: {len(y)} poses ({int(y.sum())} correct) from {"+".join(splits)}; '
               f'features {FEATURE_NAMES}')
         print(f"    '{profile}': ({', '.join(f'{v:.3f}' for v in b)}),")
         wrong, right = conf[y == 0], conf[y == 1]

@@ -78,6 +78,17 @@ class CloudFeatures:
         return images[bin_deg]
 
 
+_CACHED = ('constraint', '_structure', '_range_images')   # same cloud, same values
+
+
+def _share_cache(src: CloudFeatures, out: CloudFeatures) -> CloudFeatures:
+    """`out`, a copy of `src` described anew, with the scores already computed for `src`."""
+    for name in _CACHED:
+        if name in src.__dict__:
+            out.__dict__[name] = src.__dict__[name]
+    return out
+
+
 def sample_keypoints(num_points: int, budget: int, seed: int) -> np.ndarray:
     """Uniform random subset (sorted) of at most `budget` rows, deterministic per cloud size."""
     if num_points <= budget:
@@ -123,11 +134,8 @@ def add_fpfh(cloud: CloudFeatures, config: GPINetConfig) -> CloudFeatures:
     keypoints, desc = describe(cloud.points, cloud.normals, config.features.num_keypoints,
                                config)
     timings = dict(cloud.timings_ms, fpfh=1e3 * (time.perf_counter() - t0))
-    out = CloudFeatures(cloud.points, cloud.normals, keypoints, desc, timings, cloud.icp)
-    for name in ('constraint', '_structure', '_range_images'):     # same cloud, same values
-        if name in cloud.__dict__:
-            out.__dict__[name] = cloud.__dict__[name]
-    return out
+    return _share_cache(cloud, CloudFeatures(cloud.points, cloud.normals, keypoints, desc,
+                                             timings, cloud.icp))
 
 
 def describe(xyz: np.ndarray, normals: np.ndarray, budget: int,
@@ -154,9 +162,5 @@ def with_keypoints(f: CloudFeatures, budget: int, config: GPINetConfig) -> Cloud
 
     t0 = time.perf_counter()
     keypoints, desc = describe(f.points, f.normals, budget, config)
-    out = CloudFeatures(f.points, f.normals, keypoints, desc,
-                        {'fpfh': 1e3 * (time.perf_counter() - t0)}, f.icp)
-    for name in ('constraint', '_structure', '_range_images'):     # same cloud, same values
-        if name in f.__dict__:
-            out.__dict__[name] = f.__dict__[name]
-    return out
+    return _share_cache(f, CloudFeatures(f.points, f.normals, keypoints, desc,
+                                         {'fpfh': 1e3 * (time.perf_counter() - t0)}, f.icp))

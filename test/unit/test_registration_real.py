@@ -74,9 +74,9 @@ def test_per_stage_timings_reported(indoor, threedmatch_pair):
                   'tgt_fpfh', 'match', 'estimate', 'icp'):
         assert t[stage] > 0, stage                      # every stage ran and was timed
     assert t['total'] == pytest.approx(sum(v for k, v in t.items() if k != 'total'))
-    # The stages are disjoint slices of the call (none counted twice) and cover most of it (the
-    # rest, result assembly and Python overhead, reached 22% on the loaded 2-core machine).
-    assert 0.7 * wall_ms < t["total"] <= wall_ms, (t, wall_ms)
+    # The stages are disjoint slices of the call: none counted twice. How much of the call they
+    # cover depends on the machine's load; benchmarks/bench_pipeline.py reports it (untimed %).
+    assert t['total'] <= wall_ms, (t, wall_ms)
 
 
 @pytest.mark.parametrize('shape', sorted(DEGENERATE))
