@@ -48,12 +48,15 @@ def _thresholds() -> str:
 
     cfg = profile_config('indoor')
     acc = cfg.acceptance
-    return (f'Success threshold (indoor profile, `acceptance.*`): at least {acc.min_inliers} '
-            f'inliers within `nsm.inlier_threshold` = {cfg.nsm.inlier_threshold} m, inlier ratio '
-            f'>= {acc.min_inlier_ratio}, hypothesis agreement >= {acc.min_agreement} and a '
-            f'geometric constraint score >= {acc.min_constraint} (below: plane, line or '
-            'corridor); a result below any of them is reported on /diagnostics with its '
-            'confidence (num_inliers, inlier_ratio, agreement, constraint) and nothing is '
+    return (f'Success decision (indoor profile, `acceptance.*`, `effort.*`): the pre-filters '
+            f'need at least {acc.min_inliers} inliers within `nsm.inlier_threshold` = '
+            f'{cfg.nsm.inlier_threshold} m and an inlier ratio >= {acc.min_inlier_ratio}; then '
+            'the dense verification (core/verification.py) decides: confidence >= '
+            f'{acc.min_confidence}, free-space violation <= {acc.max_free_space}, a geometric '
+            f'constraint >= {acc.min_constraint} or a passed slide test (plane, line or '
+            f'corridor otherwise), and, below confidence {cfg.effort.sure_confidence}, no '
+            f'distinct rival within {cfg.effort.ambiguity_margin} that fits as tightly. A '
+            'rejected result is reported on /diagnostics with its numbers and nothing is '
             'published.')
 
 

@@ -30,14 +30,17 @@ from .refine import worker_threads
 
 # Logistic model: confidence = sigmoid(b0 + sum_i b_i * x_i), x from model_inputs().
 # Fitted by `python benchmarks/fit_verification.py` on the calibration pairs (never on the test
-# pairs); rerun it and paste its output here when the measurements change.
+# pairs); rerun it and paste its output here when the measurements change. The measurements
+# move together (a tight fit has agreeing normals and tight structure points), so single weights
+# can come out negative with the others positive: judge the model by its calibration on pairs it
+# was not fitted on (`python benchmarks/heldout_calibration.py`), not weight by weight.
 FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_violation',
                  'structure_tight_share')
 COEFFICIENTS = {   # (b0, then one per FEATURE_NAMES entry)
-    # 106 poses (32 correct) of the indoor calib split
-    'indoor': (-9.738, 4.335, 3.695, 1.316, -1.595, 6.775),
-    # 327 poses (170 correct) of the outdoor calib split
-    'outdoor': (-12.139, 7.051, 5.345, -1.307, -5.230, 9.550),
+    # 918 poses (356 correct) of the indoor calib and calib_extra splits
+    'indoor': (-10.592, 1.559, -1.557, -1.424, -3.183, 15.949),
+    # 710 poses (416 correct) of the outdoor calib and calib_extra splits
+    'outdoor': (-14.100, 4.304, 5.694, -3.053, -5.070, 15.104),
 }
 
 

@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""How well a set of verification coefficients is calibrated on pairs it was not fitted on.
+
+    python benchmarks/heldout_calibration.py [--profiles indoor,outdoor] [--splits fresh,test]
+        [--coefficients results/fit_verification.txt] [--samples results/X_<profile>.json]
+
+The poses of every held-out pair (verification_sets.candidates: the best distinct NSM
+hypotheses, the truth and the truth perturbed beyond the success thresholds, each refined like
+the pipeline's) are measured once by verify(); then each model turns the measurements into a
+confidence: the coefficients in core/verification.py ('shipped') and, with --coefficients,
+those of a fit_verification.py output (named after the file), e.g.
+results/fit_verification_calib_only.txt, the fit on the calib split alone shipped before. Printed per model: Brier score, log loss,
+expected calibration error (10 bins), AUROC, and at acceptance.min_confidence the wrong poses
+accepted and the correct ones rejected. The pipeline's decisions are bench_verification.py's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from gpinet_ros.core.config import profile_config
+from gpinet_ros.core.pipeline import Registrator
+from gpinet_ros.core.verification import COEFFICIENTS, model_inputs
+from gpinet_ros.learning.verification_sets import candidates, labelled_pairs
+
+
+def read_coefficients(path: str) -> dict:
+    """{'indoor': (b0, ...), ...} from the lines fit_verification.py prints."""
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        m = re.match(r"\s*'(\w+)': (\(.*\)),\s*$", line)
+        if m:
+            out[m.group(1)] = tuple(ast.literal_eval(m.group(2)))
+    return out
+
+
+def scores(p: np.ndarray, y: np.ndarray, threshold: float) -> dict:
+    eps = 1e-9
+    order = np.argsort(p)
+    ranks = np.empty(len(p))
+    ranks[order] = np.arange(1, len(p) + 1)
+    pos, neg = y.sum(), len(y) - y.sum()
+    auroc = (ranks[y == 1].sum() - pos * (pos + 1) / 2) / max(pos * neg, 1)
+    bins = np.clip((p * 10).astype(int), 0, 9)
+    ece = sum(abs(p[bins == b].mean() - y[bins == b].mean()) * (bins == b).mean()
+              for b in range(10) if (bins == b).any())
+    return {'brier': float(np.mean((p - y) ** 2)),
+            'log_loss': float(-np.mean(y * np.log(p + eps) + (1 - y) * np.log(1 - p + eps))),
+            'ece': float(ece), 'auroc': float(auroc),
+            'wrong_accepted': int(((p >= threshold) & (y == 0)).sum()),
+            'correct_rejected': int(((p < threshold) & (y == 1)).sum())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    ap.add_argument('--profiles', default='indoor,outdoor')
+    ap.add_argument('--splits', default='fresh,test')
+    ap.add_argument('--coefficients', default='',
+                    help='fit_verification.py output whose coefficients are judged beside the '
+                    'shipped ones')
+    ap.add_argument('--samples', default='',
+                    help='cache of the measured poses, with <profile> in the name: read when '
+                    'it exists, else written')
+    args = ap.parse_args(argv)
+    refit = read_coefficients(args.coefficients) if args.coefficients else {}
+    for profile in args.profiles.split(','):
+        cache = Path(args.samples.replace('<profile>', profile)) if args.samples else None
+        if cache is not None and cache.exists():
+            rows = json.loads(cache.read_text())
+        else:
+            reg, rng, rows = Registrator(profile_config(profile)), np.random.default_rng(3), []
+            for split in args.splits.split(','):
+                for pair in labelled_pairs(profile, split):
+                    rows += [dict(pair=c.pair, correct=c.correct, measurements=c.measurements)
+                             for c in candidates(reg, pair, rng) if c.measurements]
+                    print(f'  {profile} {split} {pair.name}: {len(rows)} poses', file=sys.stderr)
+            if cache is not None:
+                cache.write_text(json.dumps(rows))
+        X = np.array([model_inputs(r['measurements']) for r in rows])
+        y = np.array([float(r['correct']) for r in rows])
+        threshold = profile_config(profile).acceptance.min_confidence
+        print(f'## {profile}: {len(y)} held-out poses ({int(y.sum())} correct) from '
+              f'{len({r["pair"] for r in rows})} pairs of {args.splits}')
+        print('| model | Brier | log loss | ECE | AUROC | wrong >= min_confidence | '
+              'correct < min_confidence |')
+        print('|---|---|---|---|---|---|---|')
+        models = {'shipped': COEFFICIENTS[profile]}
+        if profile in refit:
+            models[Path(args.coefficients).stem] = refit[profile]
+        for name, b in models.items():
+            p = 1.0 / (1.0 + np.exp(-np.clip(b[0] + X @ np.asarray(b[1:]), -60, 60)))
+            s = scores(p, y, threshold)
+            print(f"| {name} | {s['brier']:.3f} | {s['log_loss']:.3f} | {s['ece']:.3f} | "
+                  f"{s['auroc']:.3f} | {s['wrong_accepted']} | {s['correct_rejected']} |")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
