@@ -2,10 +2,10 @@
 """Fit the logistic model of core/verification.py on the calibration splits (never test or fresh).
 
     python benchmarks/fit_verification.py [--profiles indoor,outdoor] [--out results/]
-                                          [--splits calib,calib_extra]
+                                          [--splits calib[,calib_extra]]
 
-For every calibration pair (gpinet_ros.learning.verification_sets, splits 'calib' and
-'calib_extra'; never 'test' or 'fresh') the poses
+For every calibration pair (gpinet_ros.learning.verification_sets, split 'calib', which the
+shipped coefficients come from, and optionally 'calib_extra'; never 'test' or 'fresh') the poses
 the verifier must judge are generated and refined like the pipeline's (the best distinct NSM
 hypotheses, the truth, the truth perturbed beyond the success thresholds), measured by
 verify() and labelled correct / wrong by the success thresholds (effort.distinct_deg / _m).
@@ -67,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--out', default='results')
     p.add_argument('--l2', type=float, default=0.05)
-    p.add_argument('--splits', default='calib,calib_extra',
-                   help="calibration splits (comma-separated); 'test' and 'fresh' are refused")
+    p.add_argument('--splits', default='calib',
+                   help="calibration splits, comma-separated: 'calib' (the shipped model's) "
+                   "and 'calib_extra'; 'test' and 'fresh' are refused")
     args = p.parse_args(argv)
     splits = args.splits.split(',')
     if {'test', 'fresh'} & set(splits):

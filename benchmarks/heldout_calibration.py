@@ -9,9 +9,11 @@ hypotheses, the truth and the truth perturbed beyond the success thresholds, eac
 the pipeline's) are measured once by verify(); then each model turns the measurements into a
 confidence: the coefficients in core/verification.py ('shipped') and, with --coefficients,
 those of a fit_verification.py output (named after the file), e.g.
-results/fit_verification_calib_only.txt, the fit on the calib split alone shipped before. Printed per model: Brier score, log loss,
+results/fit_verification_calib_extra.txt (calib + calib_extra, not shipped). Printed per model: Brier score, log loss,
 expected calibration error (10 bins), AUROC, and at acceptance.min_confidence the wrong poses
-accepted and the correct ones rejected. The pipeline's decisions are bench_verification.py's.
+accepted and the correct ones rejected; then per family of pairs (the name's prefix: 3dmatch
+and kitti / mulran are real scans, room and street synthetic) the median confidence of the
+correct and of the wrong poses. The pipeline's decisions are bench_verification.py's.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         print('| model | Brier | log loss | ECE | AUROC | wrong >= min_confidence | '
               'correct < min_confidence |')
         print('|---|---|---|---|---|---|---|')
-        models = {'shipped': COEFFICIENTS[profile]}
+        models, probabilities = {'shipped': COEFFICIENTS[profile]}, {}
         if profile in refit:
             models[Path(args.coefficients).stem] = refit[profile]
         for name, b in models.items():
@@ -99,6 +101,16 @@ def main(argv: list[str] | None = None) -> int:
             s = scores(p, y, threshold)
             print(f"| {name} | {s['brier']:.3f} | {s['log_loss']:.3f} | {s['ece']:.3f} | "
                   f"{s['auroc']:.3f} | {s['wrong_accepted']} | {s['correct_rejected']} |")
+            probabilities[name] = p
+        family = np.array([r['pair'].split('/')[0] for r in rows])
+        print('\n| family | poses (correct) | ' + ' | '.join(
+            f'{n}: median confidence correct / wrong' for n in probabilities) + ' |')
+        print('|---|---|' + '---|' * len(probabilities))
+        for f in sorted(set(family)):
+            m = family == f
+            cells = [' / '.join(f'{np.median(p[m & (y == c)]):.3f}' if (m & (y == c)).any()
+                                else '-' for c in (1, 0)) for p in probabilities.values()]
+            print(f'| {f} | {int(m.sum())} ({int(y[m].sum())}) | ' + ' | '.join(cells) + ' |')
     return 0
 
 

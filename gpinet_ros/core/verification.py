@@ -37,10 +37,10 @@ from .refine import worker_threads
 FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_violation',
                  'structure_tight_share')
 COEFFICIENTS = {   # (b0, then one per FEATURE_NAMES entry)
-    # 918 poses (356 correct) of the indoor calib and calib_extra splits
-    'indoor': (-10.592, 1.559, -1.557, -1.424, -3.183, 15.949),
-    # 710 poses (416 correct) of the outdoor calib and calib_extra splits
-    'outdoor': (-14.100, 4.304, 5.694, -3.053, -5.070, 15.104),
+    # 106 poses (32 correct) of the indoor calib split
+    'indoor': (-9.738, 4.335, 3.695, 1.316, -1.595, 6.775),
+    # 327 poses (170 correct) of the outdoor calib split
+    'outdoor': (-12.139, 7.051, 5.345, -1.307, -5.230, 9.550),
 }
 
 
