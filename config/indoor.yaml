@@ -82,6 +82,7 @@
       other_scorer: true
       sure_confidence: 0.95
       ambiguity_margin: 0.2
+      doubt_unsure: true
       ambiguity_tight_z: 2.0
       top_k: 1
       distinct_deg: 15.0

@@ -176,6 +176,11 @@ class EffortConfig:
     ambiguity_margin: float = _param(0.2, 'reject as ambiguous when a distinct rival verifies '
                                           'within this confidence of the chosen pose',
                                      0.0, 1.0)
+    doubt_unsure: bool = _param(True, 'an accepted pose under sure_confidence that no '
+                                      'runner-up makes ambiguous is checked against the most '
+                                      'thorough search (keypoints, max_seeds), budget or not: '
+                                      'a distinct pose it finds that verifies as well makes it '
+                                      'ambiguous')
     ambiguity_tight_z: float = _param(2.0, 'a rival within ambiguity_margin makes the pose '
                                            'ambiguous only when it fits about as tightly: its '
                                            'tight_share at most this many standard errors '

@@ -206,6 +206,7 @@ class _Candidate:
     note: str                       # 'icp', 'icp rejected', 'no icp', 'prior+icp'
     verification: Verification
     prefilter: str                  # '' or why the inlier pre-filters failed
+    origin: str = ''                # where a rival came from, when not the runner-ups
 
     @property
     def accepted(self) -> bool:
@@ -309,6 +310,19 @@ class Registrator:
             t0 = time.perf_counter()
             rivals = self._rivals(best, max(eff.rivals, eff.top_k - 1))
             timings['rivals'] = 1e3 * (time.perf_counter() - t0)
+        if (unsure and eff.doubt_unsure and 'keypoints' in self._escalation_steps()
+                and 'keypoints' not in (a.name for a in attempts)
+                and not self._rival_of(best.chosen, rivals)):
+            # A right pose's hypotheses can carry few FPFH inliers, so that no runner-up is
+            # near it: the wider search finds it when it exists (synthetic room/201). Like the
+            # runner-ups, this judges a pose already found, so time_budget_ms does not skip it
+            # (a budget spent on a loaded machine would wave unsure poses through).
+            t0 = time.perf_counter()
+            doubt = self._escalate('keypoints', src, tgt)
+            timings['doubt_keypoints'] = 1e3 * (time.perf_counter() - t0)
+            if doubt.chosen is not None:
+                origin = f'found by the {eff.keypoints}-keypoint search'
+                rivals = rivals + [dataclasses.replace(doubt.chosen, origin=origin)]
         return self._result(best, attempts, rivals, timings)
 
     # --- private steps ------------------------------------------------------------------------
@@ -439,6 +453,22 @@ class Registrator:
                            f'{acc.min_agreement}')
         return '; '.join(reasons)
 
+    def _distinct_from(self, cand: _Candidate, rivals: list[_Candidate]) -> list[_Candidate]:
+        eff = self.config.effort
+        return [c for c in rivals if c is not cand and distinct(
+            c.transform, cand.transform, eff.distinct_deg, eff.distinct_m)]
+
+    def _rival_of(self, cand: _Candidate, rivals: list[_Candidate]) -> _Candidate | None:
+        """The most confident distinct rival that makes `cand` ambiguous, if any: it verifies
+        about as well (within effort.ambiguity_margin) and fits about as tightly
+        (fits_as_tightly): a wrong pose that slides along a room's walls gains overlap from
+        chance partners, not tightness."""
+        eff, v = self.config.effort, cand.verification
+        close = [c for c in self._distinct_from(cand, rivals)
+                 if _conf(c) > v.confidence - eff.ambiguity_margin
+                 and fits_as_tightly(c.verification, v, eff.ambiguity_tight_z)]
+        return max(close, key=_conf) if close else None
+
     def _result(self, best: _Attempt, attempts: list[_Attempt], rivals: list[_Candidate],
                 timings: dict) -> RegistrationResult:
         timings = dict(timings, total=sum(timings.values()))
@@ -455,19 +485,14 @@ class Registrator:
         v = cand.verification
         success = cand.accepted
         acc, eff = self.config.acceptance, self.config.effort
-        others = [c for c in rivals if c is not cand and distinct(
-            c.transform, cand.transform, eff.distinct_deg, eff.distinct_m)]
-        # A rival makes the pose ambiguous when it verifies about as well (within
-        # effort.ambiguity_margin) and fits about as tightly (fits_as_tightly): a wrong pose
-        # that slides along a room's walls gains overlap from chance partners, not tightness.
-        close = [c for c in others if _conf(c) > v.confidence - eff.ambiguity_margin
-                 and fits_as_tightly(c.verification, v, eff.ambiguity_tight_z)]
-        rival = max(close, key=_conf) if close else None
+        others = self._distinct_from(cand, rivals)
+        rival = self._rival_of(cand, rivals)
         if success and v.confidence < eff.sure_confidence and rival is not None:
             d_rot, d_trans = pose_errors(rival.transform, cand.transform)
             success = False
             mr = rival.verification.measurements
-            text = (f'ambiguous: a distinct pose ({d_rot:.0f} deg, {d_trans:.2f} m away) '
+            found = f', {rival.origin}' if rival.origin else ''
+            text = (f'ambiguous: a distinct pose ({d_rot:.0f} deg, {d_trans:.2f} m away{found}) '
                     f'verifies with confidence {_conf(rival):.3f} against {v.confidence:.3f} '
                     f'(effort.ambiguity_margin {eff.ambiguity_margin}) and fits as tightly '
                     f'(tight share {mr.get("tight_share", float("nan")):.3f} against '
