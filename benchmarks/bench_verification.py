@@ -10,7 +10,9 @@ rotations, crops and MulRan pair gaps no fit or threshold saw). 'rej-ok degen' c
 correct poses rejected by the degeneracy veto (acceptance.min_constraint); 'unobs' the
 positives whose true pose the geometry does not pin down (verification_sets.observable: ICP
 started 2/3 of the correspondence distance off along a cloud's weakest direction does not
-come back), 'rej-ok unobs' the correct poses rejected among those (right by chance). Per
+come back), 'rej-ok unobs' the correct poses rejected among those (right by chance);
+'doubted pairs' those whose unsure accepted pose was checked against the wider search
+(effort.doubt_unsure, timing doubt_keypoints). Per
 pair the full pipeline runs (Registrator.register_features: NSM, ICP, verification, adaptive
 effort) and its flag is compared with the truth (success thresholds: indoor 15 deg / 0.3 m,
 outdoor 5 deg / 0.6 m).
@@ -63,7 +65,7 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
                             'rejected_correct_degenerate', 'unobservable',
                             'rejected_correct_unobservable'], 0)
     verify_ms, escalate_ms, first_ms, samples, verify_cost = [], [], [], [], []
-    slide_ms = []
+    slide_ms, doubt_ms = [], []
     for pair in labelled_pairs(profile, split):
         src, tgt = reg.features(pair.src), reg.features(pair.tgt)
         t0 = time.perf_counter()
@@ -96,6 +98,8 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
             if 'slide_ms' in res.verification.measurements:
                 slide_ms.append(res.verification.measurements['slide_ms'])
             verify_cost.append(verify_cpu(pair, reg, res.transform))
+        if 'doubt_keypoints' in res.timings_ms:
+            doubt_ms.append(res.timings_ms['doubt_keypoints'])
         esc = sum(v for k, v in res.timings_ms.items() if k.startswith('escalate_'))
         if len(res.attempts) > 1:
             escalate_ms.append(esc)
@@ -115,6 +119,8 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
     counts['verify_warm_wall_ms'], counts['verify_warm_cpu_ms'] = np.median(cost[:, 2:], 0)
     counts['slide_tested'] = len(slide_ms)
     counts['slide_ms_median'] = float(np.median(slide_ms)) if slide_ms else 0.0
+    counts['doubted'] = len(doubt_ms)
+    counts['doubt_ms_median'] = float(np.median(doubt_ms)) if doubt_ms else 0.0
     counts['escalated'] = len(escalate_ms)
     counts['escalate_ms_median'] = float(np.median(escalate_ms)) if escalate_ms else 0.0
     counts['first_attempt_ms_median'] = float(np.median(first_ms)) if first_ms else 0.0
@@ -208,8 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     print('| profile | ' + ' | '.join(c[1] for c in cols)
           + ' | verify ms in the run, median / max | verify best-of-5 new pair wall / CPU ms'
           ' | seen clouds wall / CPU ms | escalated pairs | escalation ms median |'
-          ' first-attempt pair ms median | slide-tested pairs, median ms |')
-    print('|' + '---|' * (len(cols) + 8))
+          ' first-attempt pair ms median | slide-tested pairs, median ms |'
+          ' doubted pairs, median ms |')
+    print('|' + '---|' * (len(cols) + 9))
     for profile, r in rows.items():
         print(f'| {profile} | ' + ' | '.join(str(r[c[0]]) for c in cols)
               + f' | {r["verify_ms_median"]:.1f} / {r["verify_ms_max"]:.1f} | '
@@ -217,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
               f'{r["verify_warm_wall_ms"]:.1f} / {r["verify_warm_cpu_ms"]:.1f} | '
               f'{r["escalated"]} | {r["escalate_ms_median"]:.0f} | '
               f'{r["first_attempt_ms_median"]:.0f} | '
-              f'{r["slide_tested"]}, {r["slide_ms_median"]:.0f} |')
+              f'{r["slide_tested"]}, {r["slide_ms_median"]:.0f} | '
+              f'{r["doubted"]}, {r["doubt_ms_median"]:.0f} |')
     for profile, rows_ in samples.items():
         if not rows_:
             continue
