@@ -168,15 +168,28 @@ def distinct(T_a: np.ndarray, T_b: np.ndarray, max_deg: float, max_m: float) -> 
     return d_rot > max_deg or d_trans > max_m
 
 
+def distinct_mask(hyps: np.ndarray, T: np.ndarray, max_deg: float, max_m: float) -> np.ndarray:
+    """(H,) bool: which of (H, 4, 4) poses are `distinct` from T, in one vectorised pass (a
+    non-finite pose counts as distinct, as pose_errors makes it infinitely far)."""
+    cos = (np.einsum('hij,ij->h', hyps[:, :3, :3], T[:3, :3]) - 1.0) / 2.0  # trace(R_h^T R)
+    with np.errstate(invalid='ignore'):
+        rot = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        trans = np.linalg.norm(hyps[:, :3, 3] - T[:3, 3], axis=1)
+        near = (rot <= max_deg) & (trans <= max_m)
+    return ~near | ~np.isfinite(hyps).reshape(len(hyps), -1).all(axis=1)
+
+
 def distinct_order(hyps: np.ndarray, support: np.ndarray, max_deg: float,
                    max_m: float) -> list[int]:
     """Hypothesis indices by support, keeping only those distinct from every kept one."""
     kept: list[int] = []
+    free = np.ones(len(hyps), bool)             # not near any kept hypothesis yet
     for i in np.argsort(-support, kind='stable'):
         if support[i] <= 0:
             break
-        if all(distinct(hyps[i], hyps[j], max_deg, max_m) for j in kept):
+        if free[i]:
             kept.append(int(i))
+            free &= distinct_mask(hyps, hyps[i], max_deg, max_m)
     return kept
 
 
@@ -509,13 +522,11 @@ class Registrator:
         message = f'{self.method}+{cand.note}{trail}: {text}'
         score_gap, conf_gap, alternatives = 1.0, None, ()
         est = best.estimate
-        if est is not None:
-            order = distinct_order(est.hypotheses, est.support, eff.distinct_deg,
-                                   eff.distinct_m)
-            apart = [i for i in order if distinct(est.hypotheses[i], cand.transform,
-                                                  eff.distinct_deg, eff.distinct_m)]
+        if est is not None:        # the best-supported hypothesis distinct from the pose
+            apart = (est.support > 0) & distinct_mask(est.hypotheses, cand.transform,
+                                                      eff.distinct_deg, eff.distinct_m)
             top = max(int(est.support.max()), 1)
-            score_gap = 1.0 - (float(est.support[apart[0]]) / top if apart else 0.0)
+            score_gap = 1.0 - (float(est.support[apart].max()) / top if apart.any() else 0.0)
         if others:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:
