@@ -9,8 +9,9 @@ hypotheses, the truth and the truth perturbed beyond the success thresholds, eac
 the pipeline's) are measured once by verify(); then each model turns the measurements into a
 confidence: the coefficients in core/verification.py ('shipped') and, with --coefficients,
 those of a fit_verification.py output (named after the file), e.g.
-results/fit_verification_calib_extra.txt (calib + calib_extra, not shipped). Printed per model: Brier score, log loss,
-expected calibration error (10 bins), AUROC, and at acceptance.min_confidence the wrong poses
+results/fit_verification_calib_extra.txt (calib + calib_extra, not shipped). Printed per
+model: Brier score, log loss, expected calibration error (10 bins), AUROC, and at
+acceptance.min_confidence the wrong poses
 accepted and the correct ones rejected; then per family of pairs (the name's prefix: 3dmatch
 and kitti / mulran are real scans, room and street synthetic) the median confidence of the
 correct and of the wrong poses. The pipeline's decisions are bench_verification.py's.
