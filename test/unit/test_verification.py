@@ -70,7 +70,9 @@ def _subset(profile, names):
 
 
 @pytest.mark.parametrize('profile,names', [
-    ('indoor', {'3dmatch/4_to_0', '3dmatch/so3_0', '3dmatch/crop_0', '3dmatch_vs_kitti/1'}),
+    # room/201: a wrong pose at 0.859 that only the doubt step (effort.doubt_unsure) rejects
+    ('indoor', {'3dmatch/4_to_0', '3dmatch/so3_0', '3dmatch/crop_0', '3dmatch_vs_kitti/1',
+                'room/201'}),
     ('outdoor', {'kitti/1_to_0', 'kitti/3_to_0', 'kitti/1_to_0_yaw', 'mulran/16_to_9',
                  'kitti_vs_mulran/1_1', 'kitti/3_to_1_cropped'}),
 ])
