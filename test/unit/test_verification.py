@@ -338,3 +338,28 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
     assert res.success is not ambiguous, res.message
     assert ('keypoint search' in res.message) is ambiguous
     assert ('doubt_keypoints' in res.timings_ms) is doubt
+
+
+def test_distinct_mask_and_order_agree_with_the_pairwise_check():
+    """The vectorised distinct_mask is `distinct` for every pose (a non-finite one too), and
+    distinct_order keeps exactly the hypotheses the pairwise rule keeps (finite ones)."""
+    from gpinet_ros.core.pipeline import distinct, distinct_mask, distinct_order
+
+    rng = np.random.default_rng(3)
+    hyps = np.tile(np.eye(4), (120, 1, 1))
+    for h in hyps:
+        axis = rng.normal(size=3)
+        h[:3, :3] = axis_angle_matrix(axis / np.linalg.norm(axis), np.radians(rng.uniform(0, 30)))
+        h[:3, 3] = rng.normal(scale=0.2, size=3)
+    hyps[5, 0, 0] = np.nan
+    mask = distinct_mask(hyps, hyps[0], 15.0, 0.3)
+    pairwise = np.array([distinct(h, hyps[0], 15.0, 0.3) for h in hyps])
+    np.testing.assert_array_equal(mask, pairwise)
+    assert 0 < mask.sum() < len(hyps) - 1 and mask[5]          # both outcomes occur
+    hyps[5] = np.eye(4)          # the pairwise rule lets a non-finite kept pose block the rest
+    support = rng.integers(0, 20, len(hyps))
+    kept: list[int] = []
+    for i in np.argsort(-support, kind='stable'):
+        if support[i] > 0 and all(distinct(hyps[i], hyps[j], 15.0, 0.3) for j in kept):
+            kept.append(int(i))
+    assert distinct_order(hyps, support, 15.0, 0.3) == kept
