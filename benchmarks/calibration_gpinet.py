@@ -27,7 +27,7 @@ from gpinet_ros.core.config import profile_config  # noqa: E402
 from gpinet_ros.core.model.weights import load_weights  # noqa: E402
 from gpinet_ros.core.pipeline import estimate_pose  # noqa: E402
 from gpinet_ros.core.profiles import success_thresholds  # noqa: E402
-from gpinet_ros.evaluation.metrics import pair_metrics  # noqa: E402
+from gpinet_ros.evaluation.metrics import calibration_scores, pair_metrics  # noqa: E402
 from gpinet_ros.learning.data import CorrespondenceDataset  # noqa: E402
 from gpinet_ros.learning.evaluate_hard import _correspondences, real_pairs  # noqa: E402
 from gpinet_ros.learning.validation import nsm_config  # noqa: E402
@@ -61,19 +61,6 @@ def fit_logistic(X, y, l2=1e-2, iters=50):
 
 def predict(w, X):
     return 1 / (1 + np.exp(-np.c_[np.ones(len(X)), X] @ w))
-
-
-def scores(p, y):
-    eps = 1e-6
-    brier = float(np.mean((p - y) ** 2))
-    nll = float(-np.mean(y * np.log(p + eps) + (1 - y) * np.log(1 - p + eps)))
-    bins = np.minimum((p * 10).astype(int), 9)
-    ece = float(sum(abs(p[bins == b].mean() - y[bins == b].mean()) * np.mean(bins == b)
-                    for b in range(10) if np.any(bins == b)))
-    pos, neg = p[y > 0.5], p[y < 0.5]
-    auc = float(np.mean((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None]))) \
-        if len(pos) and len(neg) else float('nan')
-    return brier, nll, ece, auc
 
 
 def main() -> int:
@@ -120,8 +107,9 @@ def main() -> int:
         for k in range(5):
             tr = fold != k
             p[~tr] = predict(fit_logistic(Xs[tr], Y[tr]), Xs[~tr])
-        b, nll, ece, auc = scores(p, Y)
-        print(f'| {name} | {b:.4f} | {nll:.4f} | {ece:.4f} | {auc:.3f} |')
+        s = calibration_scores(p, Y)
+        print(f"| {name} | {s['brier']:.4f} | {s['log_loss']:.4f} | {s['ece']:.4f} | "
+              f"{s['auroc']:.3f} |")
     return 0
 
 

@@ -4,9 +4,9 @@
     python benchmarks/heldout_calibration.py [--profiles indoor,outdoor] [--splits fresh,test]
         [--coefficients results/fit_verification.txt] [--samples results/X_<profile>.json]
 
-The poses of every held-out pair (verification_sets.candidates: the best distinct NSM
-hypotheses, the truth and the truth perturbed beyond the success thresholds, each refined like
-the pipeline's) are measured once by verify(); then each model turns the measurements into a
+The poses of every held-out pair (fit_verification.collect, as for the fit: the best distinct
+NSM hypotheses, the truth and the truth perturbed beyond the success thresholds, each refined
+like the pipeline's) are measured once by verify(); then each model turns the measurements into a
 confidence: the coefficients in core/verification.py ('shipped') and, with --coefficients,
 those of a fit_verification.py output (named after the file), e.g.
 results/fit_verification_calib_extra.txt (calib + calib_extra, not shipped). Printed per
@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from fit_verification import collect      # benchmarks/, on the path when run as a script
 from gpinet_ros.core.config import profile_config
-from gpinet_ros.core.pipeline import Registrator
 from gpinet_ros.core.verification import COEFFICIENTS, model_inputs
-from gpinet_ros.learning.verification_sets import candidates, labelled_pairs
+from gpinet_ros.evaluation.metrics import calibration_scores
 
 
 def read_coefficients(path: str) -> dict:
@@ -42,23 +42,6 @@ def read_coefficients(path: str) -> dict:
         if m:
             out[m.group(1)] = tuple(ast.literal_eval(m.group(2)))
     return out
-
-
-def scores(p: np.ndarray, y: np.ndarray, threshold: float) -> dict:
-    eps = 1e-9
-    order = np.argsort(p)
-    ranks = np.empty(len(p))
-    ranks[order] = np.arange(1, len(p) + 1)
-    pos, neg = y.sum(), len(y) - y.sum()
-    auroc = (ranks[y == 1].sum() - pos * (pos + 1) / 2) / max(pos * neg, 1)
-    bins = np.clip((p * 10).astype(int), 0, 9)
-    ece = sum(abs(p[bins == b].mean() - y[bins == b].mean()) * (bins == b).mean()
-              for b in range(10) if (bins == b).any())
-    return {'brier': float(np.mean((p - y) ** 2)),
-            'log_loss': float(-np.mean(y * np.log(p + eps) + (1 - y) * np.log(1 - p + eps))),
-            'ece': float(ece), 'auroc': float(auroc),
-            'wrong_accepted': int(((p >= threshold) & (y == 0)).sum()),
-            'correct_rejected': int(((p < threshold) & (y == 1)).sum())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,12 +61,9 @@ def main(argv: list[str] | None = None) -> int:
         if cache is not None and cache.exists():
             rows = json.loads(cache.read_text())
         else:
-            reg, rng, rows = Registrator(profile_config(profile)), np.random.default_rng(3), []
-            for split in args.splits.split(','):
-                for pair in labelled_pairs(profile, split):
-                    rows += [dict(pair=c.pair, correct=c.correct, measurements=c.measurements)
-                             for c in candidates(reg, pair, rng) if c.measurements]
-                    print(f'  {profile} {split} {pair.name}: {len(rows)} poses', file=sys.stderr)
+            rows = [dict(pair=c.pair, correct=c.correct, measurements=c.measurements)
+                    for split in args.splits.split(',') for c in collect(profile, split)
+                    if c.measurements]
             if cache is not None:
                 cache.write_text(json.dumps(rows))
         X = np.array([model_inputs(r['measurements']) for r in rows])
@@ -99,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
             models[Path(args.coefficients).stem] = refit[profile]
         for name, b in models.items():
             p = 1.0 / (1.0 + np.exp(-np.clip(b[0] + X @ np.asarray(b[1:]), -60, 60)))
-            s = scores(p, y, threshold)
+            s = calibration_scores(p, y)
+            s['wrong_accepted'] = int(((p >= threshold) & (y == 0)).sum())
+            s['correct_rejected'] = int(((p < threshold) & (y == 1)).sum())
             print(f"| {name} | {s['brier']:.3f} | {s['log_loss']:.3f} | {s['ece']:.3f} | "
                   f"{s['auroc']:.3f} | {s['wrong_accepted']} | {s['correct_rejected']} |")
             probabilities[name] = p

@@ -81,6 +81,18 @@ def pose_errors(T: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
     return rotation_error_deg(T[:3, :3], T_gt[:3, :3]), translation_error(T[:3, 3], T_gt[:3, 3])
 
 
+def pose_errors_many(Ts: np.ndarray, T_gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """pose_errors of (H, 4, 4) estimates against one reference, vectorised: two (H,) arrays,
+    inf where an estimate has a non-finite entry."""
+    Ts, T_gt = np.asarray(Ts, float), np.asarray(T_gt, float)
+    cos = (np.einsum('hij,ij->h', Ts[:, :3, :3], T_gt[:3, :3]) - 1.0) / 2.0  # trace(R^T R_gt)
+    with np.errstate(invalid='ignore'):
+        re = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    te = np.linalg.norm(Ts[:, :3, 3] - T_gt[:3, 3], axis=1)
+    bad = ~np.isfinite(Ts).reshape(len(Ts), -1).all(axis=1)
+    return np.where(bad, np.inf, re), np.where(bad, np.inf, te)
+
+
 def rotation_error_deg_torch(R: Tensor, R_gt: Tensor) -> Tensor:
     """Geodesic angle in degrees between (..., 3, 3) rotations: (...,)."""
     R_rel = R.transpose(-1, -2) @ R_gt

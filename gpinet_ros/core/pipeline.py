@@ -18,7 +18,7 @@ from torch import Tensor
 from .config import GPINetConfig, NSMConfig
 from .correspondences import correspondence_xyz, match_features
 from .features import CloudFeatures, compute_features, with_keypoints
-from .geometry import inlier_labels, pose_errors
+from .geometry import inlier_labels, pose_errors, pose_errors_many
 from .nsm import (pairwise_distance, refine_pose, select_seeds, spatial_compatibility,
                   spectral_scores, two_stage_nsm)
 from .refine import icp_refine
@@ -171,12 +171,9 @@ def distinct(T_a: np.ndarray, T_b: np.ndarray, max_deg: float, max_m: float) -> 
 def distinct_mask(hyps: np.ndarray, T: np.ndarray, max_deg: float, max_m: float) -> np.ndarray:
     """(H,) bool: which of (H, 4, 4) poses are `distinct` from T, in one vectorised pass (a
     non-finite pose counts as distinct, as pose_errors makes it infinitely far)."""
-    cos = (np.einsum('hij,ij->h', hyps[:, :3, :3], T[:3, :3]) - 1.0) / 2.0  # trace(R_h^T R)
+    d_rot, d_trans = pose_errors_many(hyps, T)
     with np.errstate(invalid='ignore'):
-        rot = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-        trans = np.linalg.norm(hyps[:, :3, 3] - T[:3, 3], axis=1)
-        near = (rot <= max_deg) & (trans <= max_m)
-    return ~near | ~np.isfinite(hyps).reshape(len(hyps), -1).all(axis=1)
+        return ~((d_rot <= max_deg) & (d_trans <= max_m))
 
 
 def distinct_order(hyps: np.ndarray, support: np.ndarray, max_deg: float,

@@ -77,3 +77,20 @@ def summarize(rows: list[PairMetrics], times_s: list[float] | None = None) -> di
         'F1': float(np.mean([r.f1 for r in rows])),
         'time_s': float(np.median(times_s)) if times_s else nan,
     }
+
+
+def calibration_scores(p: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    """How well probabilities p (N,) predict outcomes y (N,, 0/1): Brier score, log loss,
+    expected calibration error over 10 equal-width bins, and AUROC (ties count half; nan
+    unless both outcomes occur). Lower is better for all but AUROC."""
+    p, y = np.asarray(p, float), np.asarray(y, float)
+    eps = 1e-6
+    bins = np.minimum((p * 10).astype(int), 9)
+    ece = sum(abs(p[bins == b].mean() - y[bins == b].mean()) * np.mean(bins == b)
+              for b in range(10) if np.any(bins == b))
+    pos, neg = p[y > 0.5], p[y < 0.5]
+    auroc = (np.mean((pos[:, None] > neg[None]) + 0.5 * (pos[:, None] == neg[None]))
+             if len(pos) and len(neg) else float('nan'))
+    return {'brier': float(np.mean((p - y) ** 2)),
+            'log_loss': float(-np.mean(y * np.log(p + eps) + (1 - y) * np.log(1 - p + eps))),
+            'ece': float(ece), 'auroc': float(auroc)}

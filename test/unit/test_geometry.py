@@ -111,3 +111,20 @@ def test_refine_num_threads_zero_means_all_cores():
 
     assert worker_threads(3) == 3
     assert worker_threads(0) == len(os.sched_getaffinity(0)) >= 1
+
+
+def test_pose_errors_many_is_pose_errors_per_row():
+    from gpinet_ros.core.geometry import axis_angle_matrix, pose_errors, pose_errors_many
+
+    rng = np.random.default_rng(5)
+    Ts = np.tile(np.eye(4), (20, 1, 1))
+    for T in Ts:
+        axis = rng.normal(size=3)
+        T[:3, :3] = axis_angle_matrix(axis / np.linalg.norm(axis), rng.uniform(0, np.pi))
+        T[:3, 3] = rng.normal(size=3)
+    Ts[4, 1, 2] = np.inf
+    re, te = pose_errors_many(Ts, Ts[0])
+    expected = np.array([pose_errors(T, Ts[0]) for T in Ts])
+    np.testing.assert_allclose(re, expected[:, 0], atol=1e-6)
+    np.testing.assert_allclose(te, expected[:, 1])
+    assert np.isinf(re[4]) and np.isinf(te[4])
