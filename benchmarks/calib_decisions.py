@@ -206,9 +206,10 @@ def _passes_new(row: dict, cfg, tight: bool = True, slide: bool = True) -> tuple
 
 def _z(r: dict, m: dict) -> float:
     """Standard errors by which the rival's tight_share is below the chosen pose's."""
-    ta, tb = r['tight_share'], m['tight_share']
-    se = np.sqrt(ta * (1 - ta) / r['matched'] + tb * (1 - tb) / m['matched'])
-    return (tb - ta) / max(se, 1e-12)
+    from gpinet_ros.core.verification import tightness_gap
+
+    gap, se = tightness_gap(r, m)
+    return gap / max(se, 1e-12)
 
 
 def summarize(profile: str, rows: list[dict], out) -> None:

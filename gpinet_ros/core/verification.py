@@ -149,9 +149,15 @@ def fits_as_tightly(rival: Verification, chosen: Verification, z: float) -> bool
     a, b = rival.measurements, chosen.measurements
     if not a or not b or not a.get('matched') or not b.get('matched'):
         return True
-    ta, tb = a['tight_share'], b['tight_share']
-    se = math.sqrt(ta * (1 - ta) / a['matched'] + tb * (1 - tb) / b['matched'])
-    return ta >= tb - z * se
+    gap, se = tightness_gap(a, b)
+    return gap <= z * se
+
+
+def tightness_gap(rival: dict, chosen: dict) -> tuple[float, float]:
+    """(how far the rival's tight_share is below the chosen pose's, the standard error of
+    that difference), from two measurement dicts (tight_share, matched)."""
+    ta, tb = rival['tight_share'], chosen['tight_share']
+    return tb - ta, math.sqrt(ta * (1 - ta) / rival['matched'] + tb * (1 - tb) / chosen['matched'])
 
 
 def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
