@@ -180,7 +180,8 @@ class EffortConfig:
                                       'runner-up makes ambiguous is checked against the most '
                                       'thorough search (keypoints, max_seeds), budget or not: '
                                       'a distinct pose it finds that verifies as well makes it '
-                                      'ambiguous')
+                                      'ambiguous; none of its hypotheses near the pose leaves '
+                                      'it unreproduced (rejected)')
     ambiguity_tight_z: float = _param(2.0, 'a rival within ambiguity_margin makes the pose '
                                            'ambiguous only when it fits about as tightly: its '
                                            'tight_share at most this many standard errors '

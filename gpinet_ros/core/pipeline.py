@@ -316,6 +316,7 @@ class Registrator:
                 tried = [a for a in attempts if a.chosen is not None]
                 best = max(tried, key=lambda a: _conf(a.chosen)) if tried else first
         unsure = _ok(best) and _conf(best.chosen) < eff.sure_confidence
+        unreproduced = ''
         if (need_rivals or unsure) and not rivals and best.estimate is not None:
             t0 = time.perf_counter()
             rivals = self._rivals(best, max(eff.rivals, eff.top_k - 1))
@@ -333,7 +334,8 @@ class Registrator:
             if doubt.chosen is not None:
                 origin = f'found by the {eff.keypoints}-keypoint search'
                 rivals = rivals + [dataclasses.replace(doubt.chosen, origin=origin)]
-        return self._result(best, attempts, rivals, timings)
+            unreproduced = self._unreproduced(best.chosen, doubt)
+        return self._result(best, attempts, rivals, timings, unreproduced)
 
     # --- private steps ------------------------------------------------------------------------
     def _escalation_steps(self) -> list[str]:
@@ -468,6 +470,22 @@ class Registrator:
         return [c for c in rivals if c is not cand and distinct(
             c.transform, cand.transform, eff.distinct_deg, eff.distinct_m)]
 
+    def _unreproduced(self, cand: _Candidate, doubt: _Attempt) -> str:
+        """Why the wider search does not reproduce `cand`, or '': none of its hypotheses
+        comes near the pose. A real alignment has FPFH support at any keypoint budget, so some
+        of the wider search's seeds land near it; a chance fit of two different box rooms,
+        held up by their walls, has none (synthetic rooms/760_vs_761, rooms/764_vs_765)."""
+        est, eff = doubt.estimate, self.config.effort
+        if est is None or not len(est.hypotheses) or not distinct_mask(
+                est.hypotheses, cand.transform, eff.distinct_deg, eff.distinct_m).all():
+            return ''
+        if doubt.chosen is not None and not self._distinct_from(cand, [doubt.chosen]):
+            return ''                       # refined onto the pose from farther away
+        return (f'not reproduced: none of the {len(est.hypotheses)} hypotheses of the '
+                f'{eff.keypoints}-keypoint search comes within {eff.distinct_deg:g} deg / '
+                f'{eff.distinct_m:g} m of this pose (confidence {_conf(cand):.3f} < '
+                f'effort.sure_confidence {eff.sure_confidence})')
+
     def _rival_of(self, cand: _Candidate, rivals: list[_Candidate]) -> _Candidate | None:
         """The most confident distinct rival that makes `cand` ambiguous, if any: it verifies
         about as well (within effort.ambiguity_margin) and fits about as tightly
@@ -480,7 +498,7 @@ class Registrator:
         return max(close, key=_conf) if close else None
 
     def _result(self, best: _Attempt, attempts: list[_Attempt], rivals: list[_Candidate],
-                timings: dict) -> RegistrationResult:
+                timings: dict, unreproduced: str = '') -> RegistrationResult:
         timings = dict(timings, total=sum(timings.values()))
         names = tuple(a.name for a in attempts)
         trail = f' [{",".join(names[1:])}]' if len(names) > 1 else ''
@@ -507,6 +525,8 @@ class Registrator:
                     f'(effort.ambiguity_margin {eff.ambiguity_margin}) and fits as tightly '
                     f'(tight share {mr.get("tight_share", float("nan")):.3f} against '
                     f'{v.measurements.get("tight_share", float("nan")):.3f})')
+        elif success and unreproduced:
+            success, text = False, unreproduced
         elif success:
             text = f'ok (confidence {v.confidence:.3f})'
         elif (constraint < acc.min_constraint and 'degenerate' not in v.reason
