@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Verification on a held-out split: the success flag against the truth, and its cost.
 
-    python benchmarks/bench_verification.py [--profiles indoor,outdoor] [--split test|fresh]
+    python benchmarks/bench_verification.py [--profiles indoor,outdoor]
+                                            [--split test|fresh|calib|calib_extra]
                                             [--plot results/X.png | --plot '']
 
 Pairs: gpinet_ros.learning.verification_sets, split 'test' (hard positives and no-overlap
@@ -188,7 +189,8 @@ def plot_calibration(samples: dict, path: str, split: str = 'test') -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--profiles', default='indoor,outdoor')
-    p.add_argument('--split', default='test', choices=('test', 'fresh'))
+    p.add_argument('--split', default='test', choices=('test', 'fresh', 'calib', 'calib_extra'),
+                   help='calib and calib_extra: the splits the model and rules were fitted on')
     p.add_argument('--time-budget-ms', type=float, default=None,
                    help="override effort.time_budget_ms (wall time): on a machine slowed by "
                    "other jobs the default budget ends the escalation earlier than on a quiet "
