@@ -32,7 +32,8 @@ def write_model_card(path: Path, model_cfg: ModelConfig, cfg, s, weights: Path,
              f'- switches: OI {"on" if m.oi_enabled else "off"}, GFA '
              f'{"on" if m.use_gfa else "off"} (cross-attention '
              f'{"on" if m.cross_enabled else "off"}), DMG {"on" if m.use_dmg else "off"}, '
-             f'released-code variant {m.released_code_variant}',
+             f'released-code variant {m.released_code_variant}, spectral input '
+             f'{"on" if m.spectral_input else "off"}',
              f'- metric scales: sigma_d {m.sigma_d} m, inlier threshold {m.inlier_threshold} m',
              '- front end: ' + (', '.join(f'{k} {v}' for k, v in fe.items()) or 'not recorded'),
              f'- data: {cfg.data_dir or f"cache/{cfg.profile}/train"} '

@@ -1,5 +1,6 @@
 """Weights files: bit-identical round trip and one-line refusals of bad files."""
 
+import dataclasses
 import pickle
 
 import pytest
@@ -109,6 +110,21 @@ def test_load_into_refuses_other_config(trained):
                                use_oi=False))
     with pytest.raises(ValueError, match='use_oi'):
         load_model_into(other, path)
+
+
+def test_spectral_input_starts_from_weights_without_it(trained):
+    """model.spectral_input loads weights trained without it (fine-tuning): the widened
+    network computes exactly what the original did, and its new input column is wired in."""
+    model, path = trained
+    wide = GPINet(dataclasses.replace(TINY, spectral_input=True))
+    load_model_into(wide, path)
+    wide.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(wide(_corr())['logits'], model(_corr())['logits'])
+        wide.embedding.stem.weight[:, 6] = 1.0          # the spectral column, zero until now
+        assert not torch.allclose(wide(_corr())['logits'], model(_corr())['logits'])
+    with pytest.raises(ValueError, match='spectral_input'):
+        load_model_into(model, save_weights(path.with_name('wide.pt'), wide))
 
 
 def test_error_is_one_line(tmp_path):

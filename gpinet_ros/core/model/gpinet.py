@@ -18,6 +18,21 @@ from .oi import OIBlock
 from .sparse import sparse_compatibility
 
 
+def input_channels(config: ModelConfig) -> int:
+    """Channels of the embedding's input: xyz of both halves, and the spectral score."""
+    return 6 + int(config.spectral_input)
+
+
+@torch.no_grad()
+def spectral_channel(m_sc: Tensor) -> Tensor:
+    """(B, N, N) dense M_sc -> (B, 1, N): the network-free inlier score (nsm.spectral_scores)
+    scaled to a maximum of 1, an input rather than something to learn (no gradient)."""
+    from gpinet_ros.core.nsm import spectral_scores   # lazy, as in _pass1_residuals
+
+    s = spectral_scores(m_sc)
+    return (s / s.amax(dim=1, keepdim=True).clamp_min(1e-12)).unsqueeze(1)
+
+
 def centre_halves(corr: Tensor) -> tuple[Tensor, Tensor]:
     """(B, N, 6) raw xyz pairs -> src, tgt (B, N, 3), each centred by its own mean."""
     src, tgt = corr[..., :3], corr[..., 3:]
@@ -36,11 +51,11 @@ class GPINet(nn.Module):
     def __init__(self, config: ModelConfig | None = None) -> None:
         super().__init__()
         self.config = cfg = (config or ModelConfig()).validate()
-        c = cfg.channels
+        c, inputs = cfg.channels, input_channels(cfg)
         self.embedding = ContextualEmbedding(c, cfg.num_layers, cfg.groups,
-                                             cfg.attention_reduction)
+                                             cfg.attention_reduction, inputs)
         self.head = ClassificationHead(c, cfg.head_channels)
-        self.guide = Conv1x1(7, 6)                         # cat(c, r) -> embedding input
+        self.guide = Conv1x1(inputs + 1, inputs)           # cat(x, r) -> embedding input
         self.oi = OIBlock(c) if cfg.oi_enabled else None
         self.gfa = GFABlock(c, cross=cfg.cross_enabled) if cfg.use_gfa else None
         self.dmg = DMGBlock(c, cfg.groups) if cfg.use_dmg else None
@@ -60,6 +75,8 @@ class GPINet(nn.Module):
         x = torch.cat([src, tgt], dim=-1).transpose(1, 2)             # (B, 6, N)
         if m_sc is None:
             m_sc = spatial_consistency(src, tgt, self.config.sigma_d)  # (B, N, N)
+        if self.config.spectral_input:
+            x = torch.cat([x, spectral_channel(m_sc)], dim=1)         # (B, 7, N)
         # At inference the attention masks take M_sc's sparse form when it pays (built once).
         sparse = sparse_compatibility(m_sc)
         mask = m_sc if sparse is None else sparse

@@ -129,18 +129,35 @@ def load_weights(path: str | Path, device: str | torch.device = 'cpu', config=No
 
 
 def load_model_into(model: GPINet, path: str | Path) -> dict[str, Any]:
-    """Load a weights file into an existing model; refuse when the stored config differs.
+    """Load a weights file into an existing model; refuse when the stored config differs,
+    except for a model with spectral_input loading weights without it (widen_inputs).
 
     Returns the stored meta.
     """
     payload = read_weights(path)
     differs = model.config.diff(payload['model_config'])
-    if differs:
+    if differs == ['spectral_input'] and model.config.spectral_input:
+        payload['state_dict'] = widen_inputs(payload['state_dict'])
+    elif differs:
         detail = ', '.join(f'{k}: model {getattr(model.config, k)!r} vs file '
                            f'{getattr(payload["model_config"], k)!r}' for k in differs)
         raise ValueError(f'{path}: stored model config differs ({detail})')
     _load_state(model, payload['state_dict'], path)
     return payload['meta']
+
+
+def widen_inputs(state: dict) -> dict:
+    """The state dict of a network without spectral_input, for the same network with it: the
+    stem's new input column starts at zero and the guide passes the score through, so the
+    widened network computes exactly what the original did (fine-tuning starts from there)."""
+    out = dict(state)
+    stem = state['embedding.stem.weight']                       # (C, 6, 1)
+    out['embedding.stem.weight'] = torch.cat([stem, torch.zeros_like(stem[:, :1])], dim=1)
+    guide, bias = state['guide.weight'], state['guide.bias']    # (6, 7, 1): cat(x, r) -> x
+    w = torch.zeros(7, 8, 1, dtype=guide.dtype)
+    w[:6, :6], w[:6, 7], w[6, 6] = guide[:, :6], guide[:, 6], 1.0
+    out['guide.weight'], out['guide.bias'] = w, torch.cat([bias, bias.new_zeros(1)])
+    return out
 
 
 def _load_state(model: nn.Module, state: dict, path: str | Path) -> None:
