@@ -41,8 +41,8 @@ class ModelConfig:
                                                 'cross off')
     num_passes: int = _param(2, 'progressive guidance: 1 = no residual feedback pass', 1, 2)
     spectral_input: bool = _param(False, "each correspondence's spectral score (M_sc's leading "
-                                         'eigenvector, max 1) as a 7th input channel; not in '
-                                         'the paper')
+                                         'eigenvector, scaled to the RMS radius) as a 7th input '
+                                         'channel; not in the paper')
     sigma_d: float = _param(0.10, 'metres; spatial-consistency length scale (outdoor 0.6)',
                             1e-4, 100.0)
     inlier_threshold: float = _param(0.10, 'metres; pass-1 NMS radius and NSM inlier test',

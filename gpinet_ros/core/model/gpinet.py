@@ -24,13 +24,17 @@ def input_channels(config: ModelConfig) -> int:
 
 
 @torch.no_grad()
-def spectral_channel(m_sc: Tensor) -> Tensor:
-    """(B, N, N) dense M_sc -> (B, 1, N): the network-free inlier score (nsm.spectral_scores)
-    scaled to a maximum of 1, an input rather than something to learn (no gradient)."""
+def spectral_channel(m_sc: Tensor, src: Tensor) -> Tensor:
+    """(B, N, N) dense M_sc, (B, N, 3) centred source -> (B, 1, N): the network-free inlier
+    score (nsm.spectral_scores), an input rather than something to learn (no gradient). Its
+    maximum is the source's RMS radius, so that it enters the stem on the coordinates' scale:
+    at [0, 1] a fine-tune (Adam, weight steps ~lr) could not make it matter against them."""
     from gpinet_ros.core.nsm import spectral_scores   # lazy, as in _pass1_residuals
 
     s = spectral_scores(m_sc)
-    return (s / s.amax(dim=1, keepdim=True).clamp_min(1e-12)).unsqueeze(1)
+    s = s / s.amax(dim=1, keepdim=True).clamp_min(1e-12)
+    radius = src.square().sum(-1).mean(1, keepdim=True).sqrt()          # (B, 1)
+    return (s * radius).unsqueeze(1)
 
 
 def centre_halves(corr: Tensor) -> tuple[Tensor, Tensor]:
@@ -76,7 +80,7 @@ class GPINet(nn.Module):
         if m_sc is None:
             m_sc = spatial_consistency(src, tgt, self.config.sigma_d)  # (B, N, N)
         if self.config.spectral_input:
-            x = torch.cat([x, spectral_channel(m_sc)], dim=1)         # (B, 7, N)
+            x = torch.cat([x, spectral_channel(m_sc, src)], dim=1)    # (B, 7, N)
         # At inference the attention masks take M_sc's sparse form when it pays (built once).
         sparse = sparse_compatibility(m_sc)
         mask = m_sc if sparse is None else sparse
