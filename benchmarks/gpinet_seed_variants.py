@@ -40,8 +40,7 @@ class Variant:
         prob, feats, sigma = self.net.score(corr, m_sc, sigma_d)
         scores = prob
         if self.seeds != 'net':
-            spec = spectral_scores(m_sc)
-            spec = spec / spec.amax(dim=1, keepdim=True).clamp_min(1e-12)
+            spec = spectral_scores(m_sc, relative=True)
             scores = spec if self.seeds == 'spectral' else (prob * spec).sqrt()
         return scores, (feats if self.sets == 'features' else None), sigma
 

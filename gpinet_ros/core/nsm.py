@@ -64,13 +64,15 @@ def leading_eigenvector(M: Tensor, iterations: int = 10, shift: float = 0.0) -> 
     return v
 
 
-def spectral_scores(M_sc: Tensor, iterations: int = 10) -> Tensor:
-    """Network-free inlier scores: leading eigenvector of the compatibility graph (B, N).
+def spectral_scores(M_sc: Tensor, iterations: int = 10, relative: bool = False) -> Tensor:
+    """Network-free inlier scores: leading eigenvector of the compatibility graph (B, N);
+    `relative`: scaled to a maximum of 1 per row (to set beside probabilities).
 
     The graph has no self-loops; M_sc's diagonal is exactly 1, so M_sc - I is that graph and
     no N x N copy is needed.
     """
-    return leading_eigenvector(M_sc, iterations, shift=1.0)
+    v = leading_eigenvector(M_sc, iterations, shift=1.0)
+    return v / v.amax(dim=1, keepdim=True).clamp_min(1e-12) if relative else v
 
 
 def select_seeds(scores: Tensor, src: Tensor, radius: float, ratio: float, max_seeds: int,

@@ -479,7 +479,8 @@ class Registrator:
         if est is None or not len(est.hypotheses) or not distinct_mask(
                 est.hypotheses, cand.transform, eff.distinct_deg, eff.distinct_m).all():
             return ''
-        if doubt.chosen is not None and not self._distinct_from(cand, [doubt.chosen]):
+        if doubt.chosen is not None and not distinct(doubt.chosen.transform, cand.transform,
+                                                     eff.distinct_deg, eff.distinct_m):
             return ''                       # refined onto the pose from farther away
         return (f'not reproduced: none of the {len(est.hypotheses)} hypotheses of the '
                 f'{eff.keypoints}-keypoint search comes within {eff.distinct_deg:g} deg / '

@@ -31,8 +31,7 @@ def spectral_channel(m_sc: Tensor, src: Tensor) -> Tensor:
     at [0, 1] a fine-tune (Adam, weight steps ~lr) could not make it matter against them."""
     from gpinet_ros.core.nsm import spectral_scores   # lazy, as in _pass1_residuals
 
-    s = spectral_scores(m_sc)
-    s = s / s.amax(dim=1, keepdim=True).clamp_min(1e-12)
+    s = spectral_scores(m_sc, relative=True)
     radius = src.square().sum(-1).mean(1, keepdim=True).sqrt()          # (B, 1)
     return (s * radius).unsqueeze(1)
 
