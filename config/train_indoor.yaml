@@ -25,6 +25,7 @@ train:
   val_fraction: 0.1
   max_val_samples: 64
   max_hard_samples: 32
+  select_on: val            # or hard: best.pt by RR on hard_data_dir (a tuning split)
   num_correspondences: 1000
   batch_size: 8
   epochs: 50

@@ -33,6 +33,9 @@ class TrainConfig:
                                  0.0, 0.99)
     max_val_samples: int = _param(64, 'validation pairs per epoch (CPU budget)', 1, 100_000)
     max_hard_samples: int = _param(32, 'hard-split pairs per epoch; 0 = off', 0, 100_000)
+    select_on: str = _param('val', "which split picks best.pt: 'val', or 'hard' (hard_data_dir "
+                                   'must then name a tuning split, not the one judged on)',
+                            choices=('val', 'hard'))
     num_correspondences: int = _param(1000, 'correspondences per sample', 16, 100_000)
     batch_size: int = _param(16, 'samples per step (>= 2: BatchNorm needs two)', 2, 4096)
     epochs: int = _param(50, 'epochs in all (resumed runs included)', 1, 100_000)

@@ -16,6 +16,12 @@ def _md_table(rows: list[Mapping[str, Any]]) -> list[str]:
             + ['| ' + ' | '.join(str(r.get(k, '')) for k in keys) + ' |' for r in rows])
 
 
+def _selection_name(cfg) -> str:
+    if cfg.select_on == 'hard':
+        return f'{cfg.hard_data_dir}, {cfg.max_hard_samples} pairs at most'
+    return 'the validation split'
+
+
 def write_model_card(path: Path, model_cfg: ModelConfig, cfg, s, weights: Path,
                      meta: Mapping[str, Any] | None = None,
                      extra: list[str] | None = None) -> None:
@@ -52,7 +58,8 @@ def write_model_card(path: Path, model_cfg: ModelConfig, cfg, s, weights: Path,
              f'{cfg.pass1_weight}, seed {cfg.seed}',
              f'- time taken: {s.elapsed_s / 60:.1f} min ({cfg.device}, '
              f'{cfg.num_threads or torch.get_num_threads()} threads)',
-             '- selected epoch: ' + (f'{s.best_epoch} (highest validation RR, then F1)'
+             '- selected epoch: ' + (f'{s.best_epoch} (highest RR, then F1, on '
+                                     f'{_selection_name(cfg)})'
                                      if s.best_epoch > 0 else 'none (stopped before an epoch '
                                      'ended: last weights)'), '',
              '## Validation (held-out samples; RE/TE over successful pairs)', '']

@@ -61,7 +61,13 @@ def build_datasets(cfg: TrainConfig) -> tuple[Any, Any]:
 
 
 def build_hard_set(cfg: TrainConfig) -> Any:
-    """The fixed hard split checked every epoch (None when off or absent)."""
+    """The hard split checked every epoch (None when off or absent)."""
+    if cfg.select_on == 'hard':                    # selecting on the judged split is tuning on it
+        judged = Path(f'cache/{cfg.profile}/hard').resolve()
+        if (not cfg.hard_data_dir or cfg.hard_data_dir == 'none'
+                or Path(cfg.hard_data_dir).resolve() == judged):
+            raise ValueError("train.select_on 'hard' needs train.hard_data_dir to name a tuning "
+                             f'split (gpinet-make-data --split hard --seed 1), not {judged}')
     if cfg.max_hard_samples == 0 or cfg.hard_data_dir == 'none':
         return None
     path = cfg.hard_data_dir or _default_dir(cfg, 'hard')
@@ -173,7 +179,7 @@ class Trainer:
         if len(self.train_set) < cfg.batch_size:
             raise ValueError(f'training set has {len(self.train_set)} samples, fewer than one '
                              f'batch ({cfg.batch_size})')
-        self.state = _State(history=[], val_signature=_signature(self.val_set))
+        self.state = _State(history=[], val_signature=_signature(self._selection_set()))
         self.best_state: dict | None = None
         self.stop_requested = False                  # set by request_stop (signal handlers)
         self._handler = _file_logger(self.out / 'train.log')
@@ -193,6 +199,10 @@ class Trainer:
         finally:
             log.removeHandler(self._handler)
             self._handler.close()
+
+    def _selection_set(self) -> Any:
+        """The split whose RR picks best.pt (train.select_on)."""
+        return self.hard_set if self.cfg.select_on == 'hard' else self.val_set
 
     def request_stop(self) -> None:
         """Finish cleanly after the current step: checkpoint, best weights, model card."""
@@ -216,7 +226,7 @@ class Trainer:
         known = {f.name for f in dataclasses.fields(_State)}
         self.state = _State(**{k: v for k, v in ck['state'].items() if k in known})
         self.best_state = ck['best_state']
-        signature = _signature(self.val_set)
+        signature = _signature(self._selection_set())
         if self.state.val_signature != signature:   # other val data: old figures don't compare
             log.info('validation set changed (%s -> %s): best model selection restarts',
                      self.state.val_signature, signature)
@@ -329,7 +339,8 @@ class Trainer:
             metrics.update({'hard_RR': hard['RR'], 'hard_F1': hard['F1']})
         s.history.append(metrics)
         log.info('epoch %d validation %s', s.epoch + 1, fmt(metrics))
-        score = (metrics.get('RR', 0.0) + 1e-3 * metrics.get('F1', 0.0)) if metrics else 0.0
+        prefix = 'hard_' if self.cfg.select_on == 'hard' else ''
+        score = metrics.get(prefix + 'RR', 0.0) + 1e-3 * metrics.get(prefix + 'F1', 0.0)
         if not math.isfinite(score):
             score = 0.0
         if score >= s.best_score:                   # ties go to the later (longer-trained) epoch

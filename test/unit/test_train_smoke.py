@@ -216,3 +216,28 @@ def test_init_weights_start_a_fresh_run(tmp_path):
     name = next(k for k, v in first.items() if v.is_floating_point() and v.numel() > 100)
     fresh = GPINet(TINY).state_dict()[name]
     assert (ck[name] - first[name]).abs().max() < (fresh - first[name]).abs().max()
+
+
+def test_select_on_hard_picks_by_the_tuning_split(tmp_path, monkeypatch):
+    """best.pt follows the tuning split's RR when train.select_on is 'hard', val's otherwise;
+    the split the hard sets are judged on is refused as a selector."""
+    import gpinet_ros.learning.trainer as trainer_mod
+
+    val_rr, hard_rr = iter([0.9, 0.5, 0.1] * 2), iter([0.1, 0.5, 0.9] * 2)
+    hard = TinyDataset(2, seed=9, augment=False)
+
+    def fake_validate(model, dataset, cfg):
+        return {'RR': next(hard_rr if dataset is hard else val_rr), 'F1': 0.5}
+
+    monkeypatch.setattr(trainer_mod, 'validate', fake_validate)
+    best = {}
+    for select_on in ('val', 'hard'):
+        cfg = _cfg(epochs=3, max_steps_per_epoch=1, select_on=select_on,
+                   hard_data_dir='cache/indoor/hard_tune')
+        best[select_on] = Trainer(TINY, cfg, tmp_path / select_on, _datasets(), progress=False,
+                                  hard_set=hard).run()['best_epoch']
+    assert best == {'val': 1, 'hard': 3}
+    assert 'on cache/indoor/hard_tune' in (tmp_path / 'hard' / 'MODEL_CARD.md').read_text()
+    for judged in ('', 'cache/indoor/hard'):
+        with pytest.raises(ValueError, match='tuning split'):
+            trainer_mod.build_hard_set(_cfg(select_on='hard', hard_data_dir=judged))
