@@ -129,19 +129,20 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
 
 
 def verify_cpu(pair, reg: Registrator, T: np.ndarray, repeats: int = 5) -> list[float]:
-    """Best of `repeats` (wall ms, process CPU ms) of verify() on fresh clouds (the cached
-    structure mask computed inside, as for a new pair) and on clouds seen before. CPU time
-    counts both threads; on a shared machine it says more than the wall time does."""
+    """Best of `repeats` (wall ms, process CPU ms) of verify() on fresh clouds (structure
+    masks, range image and constraint scores computed inside, as for a new pair) and on
+    clouds seen before. CPU time counts both threads; on a shared machine it says more than
+    the wall time does."""
     from gpinet_ros.core.features import CloudFeatures
     from gpinet_ros.core.verification import verify
 
     src, tgt = reg.features(pair.src), reg.features(pair.tgt)
     cold, warm = [], []
     for _ in range(repeats):
+        # nothing cached: verify() computes the structure masks, the range image and the
+        # constraint scores itself, as it does for a new pair in the pipeline
         s, t = (CloudFeatures(f.points, f.normals, f.keypoints, f.fpfh, {}, f.icp)
                 for f in (src, tgt))
-        for f, g in ((s, src), (t, tgt)):
-            f.__dict__['constraint'] = g.constraint
         for out in (cold, warm):
             w0, c0 = time.perf_counter(), time.process_time()
             verify(s, t, T, reg.config)

@@ -3,10 +3,10 @@
 
     python benchmarks/verify_time.py
 
-Fresh clouds each call (the structure mask computed inside, as for a new pair): the cold
-half of bench_verification.verify_cpu. Small enough to run from two checkouts in turn
-(`cd OTHER && PYTHONPATH=. python .../verify_time.py`), which is how a code change is told
-from the machine's speed phases.
+Fresh clouds each call (structure masks, range image and constraint scores computed inside,
+as for a new pair): the cold half of bench_verification.verify_cpu. Small enough to run
+from two checkouts in turn (`cd OTHER && PYTHONPATH=. python .../verify_time.py`), which is
+how a code change is told from the machine's speed phases.
 """
 
 from bench_verification import verify_cpu   # benchmarks/, on the path when run as a script

@@ -30,22 +30,18 @@ def constraint_score(points: np.ndarray, normals: np.ndarray) -> float:
     """min over {translation, rotation} of lambda_min / lambda_max; 0 for < 10 points."""
     if len(points) < 10:
         return 0.0
-    n = normals / np.maximum(np.sqrt(np.einsum('ij,ij->i', normals, normals)), 1e-12)[:, None]
-    p = points - points.mean(axis=0)
+    n, p = _unit(normals), _centred(points)
     scatter = p.T @ p / len(p)                  # (3, 3); its trace is the squared extent
     extent = np.sqrt(np.trace(scatter))
     if not np.isfinite(extent) or extent < 1e-9:
         return 0.0
+    m = _cross(p, n) / extent
+    # one batched call: three 3x3 LAPACK calls cost a third of this function
+    spread, *blocks = np.linalg.eigvalsh(np.stack([scatter, n.T @ n, m.T @ m]))
     # Collinear points: their normals are arbitrary, so judge the layout itself first.
-    spread = np.linalg.eigvalsh(scatter)
     if spread[1] / max(spread[2], 1e-12) < 1e-3:
         return 0.0
-    m = np.cross(p, n) / extent
-    ratios = []
-    for A in (n, m):
-        eig = np.linalg.eigvalsh(A.T @ A)
-        ratios.append(eig[0] / max(eig[-1], 1e-12))
-    return float(max(0.0, min(ratios)))
+    return float(max(0.0, min(eig[0] / max(eig[-1], 1e-12) for eig in blocks)))
 
 
 def weak_motions(points: np.ndarray, normals: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
@@ -54,13 +50,27 @@ def weak_motions(points: np.ndarray, normals: np.ndarray) -> list[tuple[str, flo
     cloud's centroid), ratio that block's lambda_min / lambda_max. Empty for < 10 points."""
     if len(points) < 10:
         return []
-    n = _unit(normals)
-    p = points - points.mean(axis=0)
+    n, p = _unit(normals), _centred(points)
     extent = max(float(np.sqrt(np.einsum('ij,ij->', p, p) / len(p))), 1e-9)
     out = []
-    for kind, A in (('translation', n), ('rotation', np.cross(p, n) / extent)):
+    for kind, A in (('translation', n), ('rotation', _cross(p, n) / extent)):
         eig, vec = np.linalg.eigh(A.T @ A)
         out.append((kind, float(max(0.0, eig[0] / max(eig[-1], 1e-12))), vec[:, 0]))
+    return out
+
+
+def _centred(points: np.ndarray) -> np.ndarray:
+    """Points about their centroid; the mean as a BLAS product (numpy's axis-0 mean of an
+    (N, 3) array is several times slower)."""
+    return points - (np.ones(len(points)) @ points) / len(points)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b, column by column (np.cross is 1.5x slower on (N, 3) arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
 
 

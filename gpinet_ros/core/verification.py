@@ -84,8 +84,8 @@ def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: 
         return {'overlap': 0.0, 'matched': 0, 'sq_sum': 0.0, 'tight': 0, 'normal_sum': 0.0,
                 'overlap_structure': ov_struct, 's_matched': 0, 's_tight': 0}
     d = dist[close]
-    n_moved = normals[rows[close]] @ T[:3, :3].T
-    dots = np.abs(np.einsum('ij,ij->i', n_moved, other.normals[idx[close]]))
+    n_moved = np.take(normals, rows[close], axis=0) @ T[:3, :3].T
+    dots = np.abs(np.einsum('ij,ij->i', n_moved, np.take(other.normals, idx[close], axis=0)))
     return {'overlap': n / len(rows), 'matched': n, 'sq_sum': float((d ** 2).sum()),
             'tight': int((d < 0.5 * radius).sum()), 'normal_sum': float(dots.sum()),
             'overlap_structure': ov_struct, 's_matched': int(s_close.sum()), 's_tight': s_tight}
@@ -189,10 +189,12 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     rows_s = _stride_sample(len(src.points), acc.max_verify_points)
     rows_t = _stride_sample(len(tgt.points), acc.max_verify_points)
     T_inv = invert(T)
-    moved_s = transform_points(T, src.points[rows_s])     # also the free-space test's input
+    # np.take, not fancy indexing, for the gathers of this module: several times faster
+    moved_s = transform_points(T, np.take(src.points, rows_s, axis=0))   # free space's too
     fwd = _direction(src, T, tgt, rows_s, moved_s, radius, threads)
-    bwd = _direction(tgt, T_inv, src, rows_t, transform_points(T_inv, tgt.points[rows_t]),
-                     radius, threads)
+    bwd = _direction(tgt, T_inv, src, rows_t,
+                     transform_points(T_inv, np.take(tgt.points, rows_t, axis=0)), radius,
+                     threads)
     matched = fwd['matched'] + bwd['matched']
     rmse = math.sqrt((fwd['sq_sum'] + bwd['sq_sum']) / matched) if matched else radius
     m = {
