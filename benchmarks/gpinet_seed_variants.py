@@ -11,7 +11,8 @@
 
 GPI-Net (paper, shipped) seeds the NSM with its inlier probabilities and grows each seed's
 consensus set in its learned feature space. The variants swap either part for the network-free
-one: seeds from the spectral scores or from the geometric mean of both ('blend'), consensus
+one: seeds from the spectral scores, from the geometric mean of both ('blend') or from the
+best of both ranks ('union': about half the seeds each), consensus
 sets from the spatial compatibility ('compatibility'). The weights are not changed. Same
 correspondences and pipeline as learning.evaluate_hard (NMS seeds, two-stage NSM, IRLS, no ICP).
 """
@@ -24,8 +25,17 @@ import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SEEDS = ('net', 'spectral', 'blend')
+SEEDS = ('net', 'spectral', 'blend', 'union')
 SETS = ('features', 'compatibility')
+
+
+def _rank_share(x):
+    """(B, N) -> each entry's rank share in its row, 1 for the best, 1/N for the worst: the
+    top-S of the maximum of two such scores are (about) the top S/2 of each."""
+    import torch
+
+    steps = torch.arange(1, x.shape[1] + 1, dtype=x.dtype, device=x.device).expand_as(x)
+    return torch.empty_like(x).scatter_(1, x.argsort(dim=1), steps) / x.shape[1]
 
 
 class Variant:
@@ -35,13 +45,16 @@ class Variant:
         self.net, self.config, self.seeds, self.sets = net, net.config, seeds, sets
 
     def score(self, corr, m_sc=None, sigma_d=None):
+        import torch
+
         from gpinet_ros.core.nsm import spectral_scores
 
         prob, feats, sigma = self.net.score(corr, m_sc, sigma_d)
         scores = prob
         if self.seeds != 'net':
             spec = spectral_scores(m_sc, relative=True)
-            scores = spec if self.seeds == 'spectral' else (prob * spec).sqrt()
+            scores = {'spectral': spec, 'blend': (prob * spec).sqrt(),
+                      'union': torch.maximum(_rank_share(prob), _rank_share(spec))}[self.seeds]
         return scores, (feats if self.sets == 'features' else None), sigma
 
 
