@@ -27,8 +27,9 @@ class TrainConfig:
     data_dir: str = _param('', "cached training shards; '' = cache/<profile>/train")
     val_data_dir: str = _param('', "'' = cache/<profile>/val when it holds shards, else (or "
                                    "'none') the last val_fraction of data_dir")
-    hard_data_dir: str = _param('', "hard split checked every epoch; '' = cache/<profile>/hard "
-                                    "when it holds shards, 'none' = off")
+    hard_data_dir: str = _param('', "hard split checked every epoch at the profile's keypoint "
+                                    "budget; '' = cache/<profile>/hard when it holds shards, "
+                                    "'none' = off")
     val_fraction: float = _param(0.1, 'held-out share of data_dir when there is no val split',
                                  0.0, 0.99)
     max_val_samples: int = _param(64, 'validation pairs per epoch (CPU budget)', 1, 100_000)

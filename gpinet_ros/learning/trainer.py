@@ -73,8 +73,12 @@ def build_hard_set(cfg: TrainConfig) -> Any:
     path = cfg.hard_data_dir or _default_dir(cfg, 'hard')
     if not path:
         return None
+    from ..core.config import profile_config
     from .data import CorrespondenceDataset
-    return CorrespondenceDataset(path, cfg.num_correspondences, augment=False, seed=cfg.seed + 2)
+    # at the profile's keypoint budget and seed, as learning.evaluate_hard judges a split: at
+    # the training sample size (1000) the ranking of weights and NSM differs
+    budget = profile_config(cfg.profile).features.num_keypoints
+    return CorrespondenceDataset(path, budget, augment=False)
 
 
 def collate(items: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
