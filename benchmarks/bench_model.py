@@ -39,6 +39,8 @@ from gpinet_ros.core.nsm import spatial_compatibility  # noqa: E402
 VARIANTS = {
     'fast C64 L4 (shipped)': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,
                                          inlier_threshold=0.6),
+    'fast C64 L4 spectral input': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,
+                                              inlier_threshold=0.6, spectral_input=True),
     'fast C64 L6': ModelConfig(channels=64, num_layers=6, sigma_d=0.6, inlier_threshold=0.6),
     'paper C128 L12': ModelConfig(sigma_d=0.6, inlier_threshold=0.6),
     'PG-Net C128 L12': ModelConfig(use_oi=False, use_gfa=False, use_dmg=False, sigma_d=0.6,
