@@ -23,6 +23,7 @@ is hard pairs only (a fixed validation set reported per difficulty bin, see HARD
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -98,9 +99,11 @@ def _build_shard(args) -> tuple[int, dict]:
     profile, out_dir, shard, lo, hi, seed, split, threads, hard_share = args
     from ..core.config import profile_config
 
-    if threads:
-        torch.set_num_threads(threads)
     cfg = profile_config(profile)
+    if threads:                 # --threads bounds small_gicp's threads too (normals, KD-trees)
+        torch.set_num_threads(threads)
+        cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine,
+                                                                  num_threads=threads))
     t0 = time.perf_counter()
     recs, failed = [], 0
     for i in range(lo, hi):
@@ -369,7 +372,8 @@ def main(argv=None) -> int:
     p.add_argument('--start', type=int, default=0, help='first pair index (rounded to a shard)')
     p.add_argument('--shard-size', type=int, default=SHARD_SIZE)
     p.add_argument('--workers', type=int, default=1, help='processes (one core each)')
-    p.add_argument('--threads', type=int, default=1, help='torch threads per process')
+    p.add_argument('--threads', type=int, default=1,
+                   help='torch and small_gicp threads per process')
     p.add_argument('--summary', action='store_true', help='only describe the existing cache')
     args = p.parse_args(argv)
     return run_command('gpinet-make-data', lambda: _make_data(args))
