@@ -359,6 +359,15 @@ class CorrespondenceDataset(Dataset):
             np.float32)), 'T': torch.from_numpy(T32)}
 
 
+def judged_split(cache_dir, profile: str) -> CorrespondenceDataset:
+    """A cached split as the hard sets are judged (learning.evaluate_hard, and the trainer's
+    hard split): every pair at the profile's keypoint budget, no augmentation, seed 0."""
+    from ..core.config import profile_config
+
+    return CorrespondenceDataset(cache_dir, profile_config(profile).features.num_keypoints,
+                                 augment=False)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog='gpinet-make-data', description=__doc__.split('\n')[0])
     p.add_argument('--profile', choices=PROFILES)

@@ -119,14 +119,14 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
     from ..core.pipeline import estimate_pose
     from ..core.profiles import success_thresholds
     from ..evaluation.metrics import pair_metrics
-    from .data import HARD_BINS, CorrespondenceDataset
+    from .data import HARD_BINS, judged_split
     from .validation import binned, nsm_config, pair_rows, summarize_pairs
 
     config = profile_config(profile)
     sets: dict[str, dict] = {}
     bins: dict[str, dict] = {}
     if cache and max_samples > 0:
-        data = CorrespondenceDataset(cache, config.features.num_keypoints, augment=False)
+        data = judged_split(cache, profile)
         for name, scorer in scorers.items():
             t0 = time.perf_counter()
             rows = pair_rows(scorer, data, profile, max_samples, nsm=config.nsm)

@@ -33,8 +33,12 @@ log = logging.getLogger('gpinet_ros.train')
 
 def _default_dir(cfg: TrainConfig, split: str) -> str:
     """cache/<profile>/<split> when it holds shards, else ''."""
-    path = Path(f'cache/{cfg.profile}/{split}')
+    path = _split_path(cfg, split)
     return str(path) if any(path.glob('shard_*.npz')) else ''
+
+
+def _split_path(cfg: TrainConfig, split: str) -> Path:
+    return Path(f'cache/{cfg.profile}/{split}')
 
 
 def build_datasets(cfg: TrainConfig) -> tuple[Any, Any]:
@@ -63,7 +67,7 @@ def build_datasets(cfg: TrainConfig) -> tuple[Any, Any]:
 def build_hard_set(cfg: TrainConfig) -> Any:
     """The hard split checked every epoch (None when off or absent)."""
     if cfg.select_on == 'hard':                    # selecting on the judged split is tuning on it
-        judged = Path(f'cache/{cfg.profile}/hard').resolve()
+        judged = _split_path(cfg, 'hard').resolve()
         if (not cfg.hard_data_dir or cfg.hard_data_dir == 'none'
                 or Path(cfg.hard_data_dir).resolve() == judged):
             raise ValueError("train.select_on 'hard' needs train.hard_data_dir to name a tuning "
@@ -73,12 +77,10 @@ def build_hard_set(cfg: TrainConfig) -> Any:
     path = cfg.hard_data_dir or _default_dir(cfg, 'hard')
     if not path:
         return None
-    from ..core.config import profile_config
-    from .data import CorrespondenceDataset
-    # at the profile's keypoint budget and seed, as learning.evaluate_hard judges a split: at
-    # the training sample size (1000) the ranking of weights and NSM differs
-    budget = profile_config(cfg.profile).features.num_keypoints
-    return CorrespondenceDataset(path, budget, augment=False)
+    from .data import judged_split
+    # as learning.evaluate_hard judges a split: at the training sample size (1000) the
+    # ranking of weights and NSM differs
+    return judged_split(path, cfg.profile)
 
 
 def collate(items: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
