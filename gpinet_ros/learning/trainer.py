@@ -72,6 +72,8 @@ def build_hard_set(cfg: TrainConfig) -> Any:
                 or Path(cfg.hard_data_dir).resolve() == judged):
             raise ValueError("train.select_on 'hard' needs train.hard_data_dir to name a tuning "
                              f'split (gpinet-make-data --split hard --seed 1), not {judged}')
+        if cfg.max_hard_samples == 0:              # no hard set: every epoch would score 0
+            raise ValueError("train.select_on 'hard' needs train.max_hard_samples > 0")
     if cfg.max_hard_samples == 0 or cfg.hard_data_dir == 'none':
         return None
     path = cfg.hard_data_dir or _default_dir(cfg, 'hard')

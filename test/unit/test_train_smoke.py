@@ -241,3 +241,6 @@ def test_select_on_hard_picks_by_the_tuning_split(tmp_path, monkeypatch):
     for judged in ('', 'cache/indoor/hard'):
         with pytest.raises(ValueError, match='tuning split'):
             trainer_mod.build_hard_set(_cfg(select_on='hard', hard_data_dir=judged))
+    with pytest.raises(ValueError, match='max_hard_samples'):
+        trainer_mod.build_hard_set(_cfg(select_on='hard', hard_data_dir='cache/indoor/hard_tune',
+                                        max_hard_samples=0))
