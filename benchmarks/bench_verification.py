@@ -48,7 +48,7 @@ def today_registrator(profile: str) -> Registrator:
     """The decision as it was: inlier pre-filters + degeneracy, no confidence, no effort."""
     return Registrator(with_overrides(profile_config(profile), dict(
         TODAY[profile], **{'acceptance.min_confidence': 0.0, 'effort.time_budget_ms': 0.0,
-                           'effort.sure_confidence': 0.0})))
+                           'effort.sure_confidence': 0.0, 'effort.rival_gap': 0.0})))
 
 
 def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True,

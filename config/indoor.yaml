@@ -84,6 +84,8 @@
       ambiguity_margin: 0.2
       doubt_unsure: true
       ambiguity_tight_z: 2.0
+      rival_gap: 0.25
+      rival_tries: 6
       top_k: 1
       distinct_deg: 15.0
       distinct_m: 0.3

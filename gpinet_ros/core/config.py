@@ -187,6 +187,13 @@ class EffortConfig:
                                            'tight_share at most this many standard errors '
                                            "below the chosen pose's (large = confidence "
                                            'alone)', 0.0, 1000.0)
+    rival_gap: float = _param(0.25, 'a sure pose whose best distinct hypothesis has more than '
+                                    '1 - rival_gap of its FPFH support (score_gap below this: '
+                                    'a symmetric or repetitive scene) is checked against its '
+                                    'rivals like an unsure one; 0 = never', 0.0, 1.0)
+    rival_tries: int = _param(6, 'runner-up hypotheses refined (ICP) and verified at most when '
+                                 'a sure pose is contested (rival_gap): several can converge '
+                                 'onto one pose', 1, 1000)
     top_k: int = _param(1, 'distinct verified hypotheses to return '
                            '(RegistrationResult.alternatives); > 1 verifies rivals always',
                         1, 100)

@@ -21,7 +21,7 @@ from .features import CloudFeatures, compute_features, with_keypoints
 from .geometry import inlier_labels, pose_errors, pose_errors_many
 from .nsm import (pairwise_distance, refine_pose, select_seeds, spatial_compatibility,
                   spectral_scores, two_stage_nsm)
-from .refine import icp_refine
+from .refine import beyond_correction, icp_align
 from .resources import share_path
 from .verification import Verification, fits_as_tightly, verify
 
@@ -190,6 +190,15 @@ def distinct_order(hyps: np.ndarray, support: np.ndarray, max_deg: float,
     return kept
 
 
+def score_gap(est: PoseEstimate, T: np.ndarray, effort) -> float:
+    """1 - support of the best hypothesis distinct from T (further than effort.distinct_deg /
+    distinct_m) / the best support: near 0 when another pose is about as well supported."""
+    apart = (est.support > 0) & distinct_mask(est.hypotheses, T, effort.distinct_deg,
+                                              effort.distinct_m)
+    top = max(int(est.support.max()), 1)
+    return 1.0 - (float(est.support[apart].max()) / top if apart.any() else 0.0)
+
+
 def load_scorer(config: GPINetConfig) -> InlierScorer | None:
     """The configured scorer: None for 'nsm', the GPI-Net weights for 'gpinet'.
 
@@ -213,7 +222,7 @@ class _Candidate:
     corr: np.ndarray
     mask: np.ndarray
     agreement: float
-    note: str                       # 'icp', 'icp rejected', 'no icp', 'prior+icp'
+    note: str       # 'icp', 'icp rejected', 'no icp', 'prior+icp', 'icp beyond max_correction'
     verification: Verification
     prefilter: str                  # '' or why the inlier pre-filters failed
     origin: str = ''                # where a rival came from, when not the runner-ups
@@ -316,11 +325,22 @@ class Registrator:
                 tried = [a for a in attempts if a.chosen is not None]
                 best = max(tried, key=lambda a: _conf(a.chosen)) if tried else first
         unsure = _ok(best) and _conf(best.chosen) < eff.sure_confidence
+        # A sure pose with a close FPFH runner-up (a symmetric or repetitive scene) is checked
+        # against its rivals too: the runner-up may be the true pose (room/748)
+        contested = (_ok(best) and not unsure and best.estimate is not None
+                     and score_gap(best.estimate, best.chosen.transform, eff) < eff.rival_gap)
         unreproduced = ''
-        if (need_rivals or unsure) and not rivals and best.estimate is not None:
+        if (need_rivals or unsure or contested) and not rivals and best.estimate is not None:
             t0 = time.perf_counter()
-            rivals = self._rivals(best, max(eff.rivals, eff.top_k - 1))
+            # a contested sure pose pays for effort.rival_tries ICP runs at most, not for as
+            # many as it takes to find effort.rivals distinct ones (18, 3 s on room/501)
+            tries = eff.rival_tries if contested and not (need_rivals or unsure) else None
+            rivals = self._rivals(best, max(eff.rivals, eff.top_k - 1), far=True, tries=tries)
             timings['rivals'] = 1e3 * (time.perf_counter() - t0)
+        if (unsure or contested) and rivals:
+            best, rivals, promoted = self._promoted(best, rivals)
+            contested = contested or promoted
+            unsure = _conf(best.chosen) < eff.sure_confidence
         if (unsure and eff.doubt_unsure and 'keypoints' in self._escalation_steps()
                 and 'keypoints' not in (a.name for a in attempts)
                 and not self._rival_of(best.chosen, rivals)):
@@ -335,7 +355,7 @@ class Registrator:
                 origin = f'found by the {eff.keypoints}-keypoint search'
                 rivals = rivals + [dataclasses.replace(doubt.chosen, origin=origin)]
             unreproduced = self._unreproduced(best.chosen, doubt)
-        return self._result(best, attempts, rivals, timings, unreproduced)
+        return self._result(best, attempts, rivals, timings, unreproduced, contested)
 
     # --- private steps ------------------------------------------------------------------------
     def _escalation_steps(self) -> list[str]:
@@ -404,51 +424,94 @@ class Registrator:
             timings.update(stages)
         return _Attempt(name, src, tgt, corr, est, cand)
 
-    def _rivals(self, attempt: _Attempt, count: int) -> list[_Candidate]:
-        """Refine and verify the `count` best hypotheses distinct from the chosen pose."""
+    def _rivals(self, attempt: _Attempt, count: int, far: bool = False,
+                tries: int | None = None) -> list[_Candidate]:
+        """Refine and verify the `count` best hypotheses distinct from the chosen pose (ICP
+        can bring several onto one pose: then further ones are tried, at most `tries` in
+        all); far: rivals of an accepted pose, which may keep an ICP pose beyond
+        max_correction_* (_judge)."""
         est, chosen, eff = attempt.estimate, attempt.chosen, self.config.effort
         if est is None or chosen is None or count <= 0:
             return []
         out: list[_Candidate] = []
+        tried = 0
         for i in distinct_order(est.hypotheses, est.support, eff.distinct_deg, eff.distinct_m):
-            if len(out) >= count:
+            if len(out) >= count or (tries is not None and tried >= tries):
                 break
             if not distinct(est.hypotheses[i], chosen.transform, eff.distinct_deg,
                             eff.distinct_m):
                 continue
+            tried += 1
             T = refine_hypothesis(attempt.corr, est.hypotheses[i], self.config.nsm)
-            cand = self._judge(attempt.src, attempt.tgt, attempt.corr, T, est.agreement, 'icp')
-            kept = [chosen] + out
-            if all(distinct(cand.transform, c.transform, eff.distinct_deg, eff.distinct_m)
-                   for c in kept):
+            kept = [c.transform for c in [chosen] + out]
+            cand = self._judge(attempt.src, attempt.tgt, attempt.corr, T, est.agreement, 'icp',
+                               far=far, known=kept)
+            if cand is not None and not self._near_any(cand.transform, kept):
                 out.append(cand)
         return out
 
     def _judge(self, src: CloudFeatures, tgt: CloudFeatures, corr: np.ndarray,
                T_est: np.ndarray, agreement: float, note: str,
-               stages: dict | None = None) -> _Candidate:
+               stages: dict | None = None, far: bool = False,
+               known: list[np.ndarray] | None = None) -> _Candidate | None:
+        """The candidate of one estimate after ICP; None, unverified, when every pose ICP
+        could leave it at is near one of `known` (a rival that converged onto the chosen
+        pose: its verification would be wasted)."""
         t0 = time.perf_counter()
-        T, icp_note = self._icp(src, tgt, T_est)
+        T, icp_note, T_far = self._icp_far(src, tgt, T_est)
+        if known and self._near_any(T, known) and (
+                not far or T_far is None or self._near_any(T_far, known)):
+            return None
         if note == 'prior+icp' and icp_note == 'icp':
             icp_note = note
         t1 = time.perf_counter()
+        cand = self._verified(src, tgt, corr, T, agreement, icp_note)
+        if far and T_far is not None and not cand.accepted:
+            # ICP moved the estimate beyond max_correction_*: a hypothesis 10-20 deg off that
+            # ICP brings home (the true pose among a symmetric room's rivals, room/748), or a
+            # slide to a chance fit. Only a rival of an accepted pose may keep it: it must
+            # then beat that pose (Registrator._promoted), not just pass the threshold; kept
+            # for first attempts too, such far poses accepted two wrong poses on the
+            # calibration and fresh splits (room/754, room/548_overlap_cropped).
+            far = self._verified(src, tgt, corr, T_far, agreement, 'icp beyond max_correction')
+            if far.accepted:
+                cand = far
+        if stages is not None:
+            stages.update(icp=1e3 * (t1 - t0), verify=1e3 * (time.perf_counter() - t1))
+        return cand
+
+    def _near_any(self, T: np.ndarray, poses: list[np.ndarray]) -> bool:
+        eff = self.config.effort
+        return any(not distinct(T, P, eff.distinct_deg, eff.distinct_m) for P in poses)
+
+    def _verified(self, src: CloudFeatures, tgt: CloudFeatures, corr: np.ndarray,
+                  T: np.ndarray, agreement: float, note: str) -> _Candidate:
+        """Pre-filters, then verification (skipped when a pre-filter fails)."""
         mask = inlier_labels(corr, T, self.config.nsm.inlier_threshold)
         prefilter = self._prefilter(mask, agreement)
         if prefilter:
             v = Verification(0.0, False, f'pre-filter: {prefilter}', {}, 0.0)
         else:
             v = verify(src, tgt, T, self.config)
-        if stages is not None:
-            stages.update(icp=1e3 * (t1 - t0), verify=1e3 * (time.perf_counter() - t1))
-        return _Candidate(T, corr, mask, agreement, icp_note, v, prefilter)
+        return _Candidate(T, corr, mask, agreement, note, v, prefilter)
 
     def _icp(self, src: CloudFeatures, tgt: CloudFeatures,
              T: np.ndarray) -> tuple[np.ndarray, str]:
+        return self._icp_far(src, tgt, T)[:2]
+
+    def _icp_far(self, src: CloudFeatures, tgt: CloudFeatures,
+                 T: np.ndarray) -> tuple[np.ndarray, str, np.ndarray | None]:
+        """(pose, note, far): ICP's pose within refine.max_correction_*, else the estimate
+        itself and ICP's pose as `far` (None when ICP stayed within them or failed)."""
         ref = self.config.refine
         if ref.icp == 'none':
-            return T, 'no icp'
-        T_icp, ok = icp_refine(src.icp, tgt.icp, T, ref)
-        return (T_icp, 'icp') if ok else (T, 'icp rejected')
+            return T, 'no icp', None
+        T_icp = icp_align(src.icp, tgt.icp, T, ref)
+        if T_icp is None:
+            return T, 'icp rejected', None
+        if beyond_correction(T_icp, T, ref):
+            return T, 'icp rejected', T_icp
+        return T_icp, 'icp', None
 
     def _prefilter(self, mask: np.ndarray, agreement: float) -> str:
         """The old inlier criteria, now cheap pre-filters before verification."""
@@ -498,8 +561,32 @@ class Registrator:
                  and fits_as_tightly(c.verification, v, eff.ambiguity_tight_z)]
         return max(close, key=_conf) if close else None
 
+    def _promoted(self, best: _Attempt,
+                  rivals: list[_Candidate]) -> tuple[_Attempt, list[_Candidate], bool]:
+        """(attempt, rivals, promoted): the most confident accepted distinct rival replaces
+        the chosen pose when it verifies higher and fits about as tightly (a looser rival
+        gained its overlap from chance partners: the ambiguity test lets the tighter choice
+        stand). The old choice becomes a rival, which makes the new one ambiguous unless it
+        fits clearly less tightly."""
+        chosen, z = best.chosen, self.config.effort.ambiguity_tight_z
+        better = [c for c in self._distinct_from(chosen, rivals)
+                  if c.accepted and _conf(c) > _conf(chosen)
+                  and fits_as_tightly(c.verification, chosen.verification, z)]
+        if not better:
+            return best, rivals, False
+        winner = max(better, key=_conf)
+        old = dataclasses.replace(chosen, origin='the first choice')
+        rest = [c for c in rivals if c is not winner] + [old]
+        winner = dataclasses.replace(winner, origin=(
+            f'{winner.origin or "a runner-up"}, promoted over the first choice (confidence '
+            f'{_conf(chosen):.3f})'))
+        return dataclasses.replace(best, chosen=winner), rest, True
+
     def _result(self, best: _Attempt, attempts: list[_Attempt], rivals: list[_Candidate],
-                timings: dict, unreproduced: str = '') -> RegistrationResult:
+                timings: dict, unreproduced: str = '',
+                contested: bool = False) -> RegistrationResult:
+        """contested: the chosen pose must beat its rivals even when sure (a close FPFH
+        runner-up, or a rival promoted over the first choice)."""
         timings = dict(timings, total=sum(timings.values()))
         names = tuple(a.name for a in attempts)
         trail = f' [{",".join(names[1:])}]' if len(names) > 1 else ''
@@ -516,7 +603,7 @@ class Registrator:
         acc, eff = self.config.acceptance, self.config.effort
         others = self._distinct_from(cand, rivals)
         rival = self._rival_of(cand, rivals)
-        if success and v.confidence < eff.sure_confidence and rival is not None:
+        if success and (v.confidence < eff.sure_confidence or contested) and rival is not None:
             d_rot, d_trans = pose_errors(rival.transform, cand.transform)
             success = False
             mr = rival.verification.measurements
@@ -529,7 +616,7 @@ class Registrator:
         elif success and unreproduced:
             success, text = False, unreproduced
         elif success:
-            text = f'ok (confidence {v.confidence:.3f})'
+            text = f'ok (confidence {v.confidence:.3f}{"; " + cand.origin if cand.origin else ""})'
         elif (constraint < acc.min_constraint and 'degenerate' not in v.reason
               and acc.max_slide == 0):
             text = (f'degenerate geometry (constraint {constraint:.3f} < '
@@ -538,13 +625,9 @@ class Registrator:
         else:
             text = cand.prefilter or v.reason
         message = f'{self.method}+{cand.note}{trail}: {text}'
-        score_gap, conf_gap, alternatives = 1.0, None, ()
-        est = best.estimate
-        if est is not None:        # the best-supported hypothesis distinct from the pose
-            apart = (est.support > 0) & distinct_mask(est.hypotheses, cand.transform,
-                                                      eff.distinct_deg, eff.distinct_m)
-            top = max(int(est.support.max()), 1)
-            score_gap = 1.0 - (float(est.support[apart].max()) / top if apart.any() else 0.0)
+        gap, conf_gap, alternatives = 1.0, None, ()
+        if best.estimate is not None:
+            gap = score_gap(best.estimate, cand.transform, eff)
         if others:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:
@@ -554,7 +637,7 @@ class Registrator:
                                  for c in pool[:eff.top_k])
         return RegistrationResult(cand.transform, success, message, cand.corr, cand.mask,
                                   cand.agreement, constraint, self.method, timings, v,
-                                  score_gap, conf_gap, alternatives, names)
+                                  gap, conf_gap, alternatives, names)
 
 
 def _ok(attempt: _Attempt) -> bool:

@@ -56,14 +56,10 @@ def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int = 2) -> ICPC
     return ICPCloud(cloud, tree)
 
 
-def icp_refine(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
-               config: RefineConfig) -> tuple[np.ndarray, bool]:
-    """Refine T_init, an initial T_target_source, on ICPClouds: (T, accepted).
-
-    The correction is rejected (T_init returned, accepted False) when ICP does not converge
-    or moves the estimate further than max_correction_*: then ICP has slid along a degenerate
-    direction rather than fixed a small error.
-    """
+def icp_align(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
+              config: RefineConfig) -> np.ndarray | None:
+    """ICP's T_target_source from T_init, however far it moved; None when ICP does not
+    converge (a non-finite pose or fewer than 10 inlier pairs)."""
     import small_gicp
 
     common = dict(init_T_target_source=np.asarray(T_init, dtype=np.float64),
@@ -78,8 +74,26 @@ def icp_refine(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
                                   registration_type=_TYPES[config.icp], **common)
     T = np.asarray(result.T_target_source)
     if not np.isfinite(T).all() or result.num_inliers < 10:
-        return T_init, False
+        return None
+    return T
+
+
+def beyond_correction(T: np.ndarray, T_init: np.ndarray, config: RefineConfig) -> bool:
+    """Whether ICP moved T_init further than max_correction_deg / max_correction_m."""
     d_rot, d_trans = pose_errors(T, T_init)
-    if d_rot > config.max_correction_deg or d_trans > config.max_correction_m:
+    return d_rot > config.max_correction_deg or d_trans > config.max_correction_m
+
+
+def icp_refine(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
+               config: RefineConfig) -> tuple[np.ndarray, bool]:
+    """Refine T_init, an initial T_target_source, on ICPClouds: (T, accepted).
+
+    The correction is rejected (T_init returned, accepted False) when ICP does not converge
+    or moves the estimate further than max_correction_*: then ICP has slid along a degenerate
+    direction rather than fixed a small error (the pipeline lets verification judge such a
+    far pose when the estimate itself does not verify, Registrator._judge).
+    """
+    T = icp_align(src_cloud, tgt_cloud, T_init, config)
+    if T is None or beyond_correction(T, T_init, config):
         return T_init, False
     return T, True

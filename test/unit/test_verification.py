@@ -115,7 +115,9 @@ def test_top_k_alternatives_are_distinct_and_verified(outdoor, kitti_features):
     feats, ref = kitti_features
     reg = Registrator(with_overrides(outdoor.config, {'effort.top_k': 3}))
     res = reg.register_features(feats[1], feats[0])
-    assert res.success and res.alternatives and res.confidence_gap is not None
+    assert res.success and res.alternatives
+    # runner-ups that ICP brings onto the chosen pose are not rivals: there may be none
+    assert res.confidence_gap is None or res.confidence_gap > 0
     np.testing.assert_allclose(res.alternatives[0].transform, res.transform)
     for h in res.alternatives:
         assert h.verification.accepted
@@ -347,6 +349,63 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
     assert ('keypoint search' in res.message) is bool(rejected)
     assert rejected in res.message
     assert ('doubt_keypoints' in res.timings_ms) is doubt
+
+
+@pytest.mark.parametrize('support,rival_conf,rival_tight,old_tight,outcome', [
+    ((10, 9), 0.99, 0.93, 0.90, 'promoted'),   # verifies higher, the first choice is looser
+    ((10, 9), 0.99, 0.93, 0.93, 'ambiguous'),  # ... but the first choice fits as tightly
+    ((10, 9), 0.99, 0.85, 0.93, 'kept'),       # verifies higher from chance partners (looser)
+    ((10, 9), 0.70, 0.93, 0.93, 'kept'),       # verifies far lower: the first choice stays
+    ((10, 3), 0.99, 0.93, 0.90, 'unchecked'),  # no close runner-up: a sure pose stands
+])
+def test_sure_pose_with_a_close_runner_up_is_checked_against_it(indoor, support, rival_conf,
+                                                                rival_tight, old_tight,
+                                                                outcome):
+    """A sure pose whose FPFH runner-up has nearly its support (score_gap < effort.rival_gap:
+    a symmetric or repetitive scene) must beat its rivals: synthetic room/748's first choice
+    (0.981, 120 deg off) lost to the true pose (0.990), which came from a runner-up."""
+    eff = indoor.config.effort
+    assert (1 - support[1] / support[0] < eff.rival_gap) is (outcome != 'unchecked')
+    clouds = SimpleNamespace(constraint=0.3, timings_ms={})
+    first_T = make_transform(np.eye(3), np.zeros(3))
+    rival_T = make_transform(np.eye(3), np.array([1.0, 0.0, 0.0]))
+    estimate = SimpleNamespace(hypotheses=np.stack([first_T, rival_T]),
+                               support=np.array(support), agreement=1.0)
+
+    def candidate(T, conf, tight):
+        return _Candidate(T, np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
+                          _verified(conf, tight), '')
+
+    first = _Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate,
+                     candidate(first_T, 0.98, old_tight))
+    consulted = []
+
+    def rivals(attempt, count, far=False, tries=None):
+        consulted.append((far, tries))
+        return [candidate(rival_T, rival_conf, rival_tight)]
+
+    reg = Registrator(indoor.config)
+    reg._attempt = lambda *args, **kw: first
+    reg._rivals = rivals
+    res = reg.register_features(clouds, clouds)
+    # a contested sure pose: a bounded number of runner-ups, which may keep far ICP poses
+    assert consulted == ([] if outcome == 'unchecked' else [(True, eff.rival_tries)])
+    assert res.transform[0, 3] == (1.0 if outcome in ('promoted', 'ambiguous') else 0.0)
+    assert res.success is (outcome != 'ambiguous'), res.message
+    assert ('promoted over the first choice' in res.message) is (outcome == 'promoted')
+    assert ('ambiguous' in res.message) is (outcome == 'ambiguous')
+
+
+def test_symmetric_room_registers_to_the_true_pose(indoor):
+    """Synthetic room/748 (calibration split): the FPFH's best pose is 120 deg off yet verifies
+    at 0.98; the true pose is a runner-up 14 deg off its hypothesis, beyond
+    refine.max_correction_deg, which ICP brings home. The far ICP pose is judged by
+    verification and the contested first choice loses to it."""
+    pair = next(iter(sets.labelled_pairs('indoor', 'calib_extra', {'room/748'})))
+    res = indoor.register(pair.src, pair.tgt)
+    assert sets.is_correct(res.transform, pair.T_target_source, 15.0, 0.3), res.message
+    assert res.success and 'promoted over the first choice' in res.message, res.message
+    assert 'icp beyond max_correction' in res.message
 
 
 def test_distinct_mask_and_order_agree_with_the_pairwise_check():
