@@ -467,15 +467,14 @@ class Registrator:
         t1 = time.perf_counter()
         cand = self._verified(src, tgt, corr, T, agreement, icp_note)
         if far and T_far is not None and not cand.accepted:
-            # ICP moved the estimate beyond max_correction_*: a hypothesis 10-20 deg off that
-            # ICP brings home (the true pose among a symmetric room's rivals, room/748), or a
-            # slide to a chance fit. Only a rival of an accepted pose may keep it: it must
-            # then beat that pose (Registrator._promoted), not just pass the threshold; kept
-            # for first attempts too, such far poses accepted two wrong poses on the
-            # calibration and fresh splits (room/754, room/548_overlap_cropped).
-            far = self._verified(src, tgt, corr, T_far, agreement, 'icp beyond max_correction')
-            if far.accepted:
-                cand = far
+            # ICP went beyond max_correction_*: home from 10-20 deg off (room/748's true pose
+            # among its runner-ups) or a slide to a chance fit. Only a rival of an accepted
+            # pose may keep it, as it must then beat that pose (_promoted); for first attempts
+            # such poses accepted two wrong ones (room/754, room/548_overlap_cropped)
+            far_cand = self._verified(src, tgt, corr, T_far, agreement,
+                                      'icp beyond max_correction')
+            if far_cand.accepted:
+                cand = far_cand
         if stages is not None:
             stages.update(icp=1e3 * (t1 - t0), verify=1e3 * (time.perf_counter() - t1))
         return cand
