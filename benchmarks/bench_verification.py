@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 
+from gpinet_ros.core.cli_common import add_set_option, parse_sets
 from gpinet_ros.core.config import profile_config, with_overrides
 from gpinet_ros.core.pipeline import Registrator
 from gpinet_ros.learning.verification_sets import (candidates, is_correct, labelled_pairs,
@@ -52,8 +53,9 @@ def today_registrator(profile: str) -> Registrator:
 
 
 def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True,
-                time_budget_ms: float | None = None) -> tuple[dict, list]:
-    cfg = profile_config(profile)
+                time_budget_ms: float | None = None,
+                overrides: dict | None = None) -> tuple[dict, list]:
+    cfg = with_overrides(profile_config(profile), overrides or {})
     if time_budget_ms is not None:
         cfg = with_overrides(cfg, {'effort.time_budget_ms': time_budget_ms})
     reg, old = Registrator(cfg), today_registrator(profile)
@@ -200,13 +202,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--plot', default='results/verification_calibration.png',
                    help="calibration plot of all judged poses ('' = judge only the "
                    "pipeline's result per pair, no plot: faster)")
+    add_set_option(p, 'acceptance.max_verify_points=3000')
     args = p.parse_args(argv)
     rows, samples = {}, {}
     for profile in args.profiles.split(','):
         print(f'{profile}:', file=sys.stderr)
         rows[profile], samples[profile] = run_profile(
             profile, lambda m: print(m, file=sys.stderr, flush=True), args.split,
-            bool(args.plot), args.time_budget_ms)
+            bool(args.plot), args.time_budget_ms, parse_sets(args.set))
     cols = [('pairs', 'pairs'), ('positives', 'pos'), ('accepted_correct', 'acc-ok'),
             ('accepted_wrong', 'acc-bad'), ('rejected_correct', 'rej-ok'),
             ('rejected_correct_degenerate', 'rej-ok degen'), ('unobservable', 'unobs'),
