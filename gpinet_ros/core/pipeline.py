@@ -73,8 +73,9 @@ class RegistrationResult:
     timings_ms: dict = field(default_factory=dict)
     verification: Verification | None = None    # None when no pose was estimated
     # Ambiguity: 1 - support of the best hypothesis distinct from the chosen one (further
-    # apart than effort.distinct_deg / distinct_m) / the chosen one's support. Near 0:
-    # repetitive or symmetric scene, another pose is about as well supported.
+    # apart than effort.distinct_deg / distinct_m) / the best support (the chosen one's unless
+    # a runner-up was promoted: then 0). Near 0: repetitive or symmetric scene, another pose
+    # is about as well supported.
     score_gap: float = 1.0
     # Chosen confidence minus the best distinct rival's, when rivals were verified (None not).
     confidence_gap: float | None = None
