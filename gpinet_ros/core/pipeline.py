@@ -439,8 +439,7 @@ class Registrator:
         for i in distinct_order(est.hypotheses, est.support, eff.distinct_deg, eff.distinct_m):
             if len(out) >= count or (tries is not None and tried >= tries):
                 break
-            if not distinct(est.hypotheses[i], chosen.transform, eff.distinct_deg,
-                            eff.distinct_m):
+            if self._near_any(est.hypotheses[i], [chosen.transform]):
                 continue
             tried += 1
             T = refine_hypothesis(attempt.corr, est.hypotheses[i], self.config.nsm)

@@ -23,7 +23,6 @@ is hard pairs only (a fixed validation set reported per difficulty bin, see HARD
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import time
@@ -97,13 +96,12 @@ def shard_path(out_dir: Path, shard: int) -> Path:
 
 def _build_shard(args) -> tuple[int, dict]:
     profile, out_dir, shard, lo, hi, seed, split, threads, hard_share = args
-    from ..core.config import profile_config
+    from ..core.config import profile_config, with_overrides
 
     cfg = profile_config(profile)
     if threads:                 # --threads bounds small_gicp's threads too (normals, KD-trees)
         torch.set_num_threads(threads)
-        cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine,
-                                                                  num_threads=threads))
+        cfg = with_overrides(cfg, {'refine.num_threads': threads})
     t0 = time.perf_counter()
     recs, failed = [], 0
     for i in range(lo, hi):
