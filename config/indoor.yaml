@@ -84,8 +84,9 @@
       ambiguity_margin: 0.2
       doubt_unsure: true
       ambiguity_tight_z: 2.0
-      rival_gap: 0.25
+      rival_gap: 0.55
       rival_tries: 6
+      same_mode_share: 0.5
       top_k: 1
       distinct_deg: 15.0
       distinct_m: 0.3

@@ -86,6 +86,7 @@
       ambiguity_tight_z: 2.0
       rival_gap: 0.25
       rival_tries: 6
+      same_mode_share: 0.5
       top_k: 1
       distinct_deg: 5.0
       distinct_m: 0.6

@@ -187,13 +187,21 @@ class EffortConfig:
                                            'tight_share at most this many standard errors '
                                            "below the chosen pose's (large = confidence "
                                            'alone)', 0.0, 1000.0)
-    rival_gap: float = _param(0.25, 'a sure pose whose best distinct hypothesis has more than '
-                                    '1 - rival_gap of its FPFH support (score_gap below this: '
-                                    'a symmetric or repetitive scene) is checked against its '
-                                    'rivals like an unsure one; 0 = never', 0.0, 1.0)
+    # rival_gap: synthetic room/748 (calib_extra split), sure and 120 deg off, has a score gap
+    # of 0.51 to the hypothesis of another mode that leads ICP to the truth (4th runner-up)
+    rival_gap: float = _param(0.55, 'a sure pose whose best hypothesis of another mode '
+                                    '(score_gap, same_mode_share) has more than 1 - rival_gap '
+                                    'of its FPFH support (a symmetric or repetitive scene) is '
+                                    'checked against its rivals like an unsure one; 0 = never',
+                              0.0, 1.0)
     rival_tries: int = _param(6, 'runner-up hypotheses refined (ICP) and verified at most when '
                                  'a sure pose is contested (rival_gap): several can converge '
                                  'onto one pose', 1, 1000)
+    same_mode_share: float = _param(0.5, 'a hypothesis at least this share of whose FPFH '
+                                         'inliers are inliers of the accepted pose too is that '
+                                         'pose from another seed, not a rival: it is left out '
+                                         'of score_gap and of the rival check (0 = never)',
+                                    0.0, 1.0)
     top_k: int = _param(1, 'distinct verified hypotheses to return '
                            '(RegistrationResult.alternatives); > 1 verifies rivals always',
                         1, 100)
@@ -323,8 +331,10 @@ def profile_config(profile: str) -> GPINetConfig:
                                         overlap_radius=1.0, max_verify_points=3000,
                                         # correct LiDAR poses stay under 3% (calib split)
                                         max_free_space=0.06),
+            # no outdoor pose was sure and wrong on any split: the contest (a fifth of the
+            # sure LiDAR pairs at 0.25) is insurance, at the gap indoor first used
             effort=EffortConfig(time_budget_ms=1500.0, max_seeds=300, distinct_deg=5.0,
-                                distinct_m=0.6),
+                                distinct_m=0.6, rival_gap=0.25),
         )
     raise ValueError(f'unknown profile {profile!r}: choose one of {PROFILES} or a YAML file')
 

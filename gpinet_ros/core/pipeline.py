@@ -72,10 +72,11 @@ class RegistrationResult:
     method: str
     timings_ms: dict = field(default_factory=dict)
     verification: Verification | None = None    # None when no pose was estimated
-    # Ambiguity: 1 - support of the best hypothesis distinct from the chosen one (further
-    # apart than effort.distinct_deg / distinct_m) / the best support (the chosen one's unless
-    # a runner-up was promoted: then 0). Near 0: repetitive or symmetric scene, another pose
-    # is about as well supported.
+    # Ambiguity: 1 - support of the best hypothesis of another mode (further from the chosen
+    # pose than effort.distinct_deg / distinct_m, and resting mostly on other correspondences:
+    # pipeline.same_mode) / the best support (the chosen one's unless a runner-up was
+    # promoted). Near 0: repetitive or symmetric scene, another pose is about as well
+    # supported.
     score_gap: float = 1.0
     # Chosen confidence minus the best distinct rival's, when rivals were verified (None not).
     confidence_gap: float | None = None
@@ -191,13 +192,30 @@ def distinct_order(hyps: np.ndarray, support: np.ndarray, max_deg: float,
     return kept
 
 
-def score_gap(est: PoseEstimate, T: np.ndarray, effort) -> float:
-    """1 - support of the best hypothesis distinct from T (further than effort.distinct_deg /
-    distinct_m) / the best support: near 0 when another pose is about as well supported."""
+def same_mode(corr: np.ndarray, T: np.ndarray, chosen_mask: np.ndarray, threshold: float,
+              share: float) -> bool:
+    """Whether at least `share` of hypothesis T's inliers are inliers of the chosen pose too:
+    the same solution reached from another seed, a few degrees or decimetres off, which ICP
+    brings back (room/748's first runner-up shares 63 of its 70). A rival of a symmetric
+    scene rests on other correspondences (room/748's true pose: 3 of 33). share 0: never."""
+    mine = inlier_labels(corr, T, threshold)
+    n = int(mine.sum())
+    return share > 0 and n > 0 and int((mine & chosen_mask).sum()) >= share * n
+
+
+def score_gap(est: PoseEstimate, corr: np.ndarray, T: np.ndarray, chosen_mask: np.ndarray,
+              effort, threshold: float) -> float:
+    """1 - support of the best hypothesis of another mode (distinct from T, further than
+    effort.distinct_deg / distinct_m, and not same_mode) / the best support: near 0 when
+    another pose is about as well supported by other correspondences."""
     apart = (est.support > 0) & distinct_mask(est.hypotheses, T, effort.distinct_deg,
                                               effort.distinct_m)
     top = max(int(est.support.max()), 1)
-    return 1.0 - (float(est.support[apart].max()) / top if apart.any() else 0.0)
+    for i in np.flatnonzero(apart)[np.argsort(-est.support[apart], kind='stable')]:
+        if not same_mode(corr, est.hypotheses[i], chosen_mask, threshold,
+                         effort.same_mode_share):
+            return 1.0 - float(est.support[i]) / top
+    return 1.0
 
 
 def load_scorer(config: GPINetConfig) -> InlierScorer | None:
@@ -227,6 +245,13 @@ class _Candidate:
     verification: Verification
     prefilter: str                  # '' or why the inlier pre-filters failed
     origin: str = ''                # where a rival came from, when not the runner-ups
+    # inliers of the pose or of the estimate ICP refined into it: the correspondences its mode
+    # rests on (same_mode), as ICP can move a LiDAR estimate beyond the inlier threshold
+    mode_mask: np.ndarray | None = None
+
+    @property
+    def mode(self) -> np.ndarray:
+        return self.mask if self.mode_mask is None else self.mode_mask
 
     @property
     def accepted(self) -> bool:
@@ -329,7 +354,7 @@ class Registrator:
         # A sure pose with a close FPFH runner-up (a symmetric or repetitive scene) is checked
         # against its rivals too: the runner-up may be the true pose (room/748)
         contested = (_ok(best) and not unsure and best.estimate is not None
-                     and score_gap(best.estimate, best.chosen.transform, eff) < eff.rival_gap)
+                     and self._score_gap(best.estimate, best.chosen) < eff.rival_gap)
         unreproduced = ''
         if (need_rivals or unsure or contested) and not rivals and best.estimate is not None:
             t0 = time.perf_counter()
@@ -441,6 +466,9 @@ class Registrator:
                 break
             if self._near_any(est.hypotheses[i], [chosen.transform]):
                 continue
+            if far and same_mode(attempt.corr, est.hypotheses[i], chosen.mode,
+                                 self.config.nsm.inlier_threshold, eff.same_mode_share):
+                continue        # the accepted pose itself, from another seed: ICP is wasted
             tried += 1
             T = refine_hypothesis(attempt.corr, est.hypotheses[i], self.config.nsm)
             kept = [c.transform for c in [chosen] + out]
@@ -477,7 +505,12 @@ class Registrator:
                 cand = far_cand
         if stages is not None:
             stages.update(icp=1e3 * (t1 - t0), verify=1e3 * (time.perf_counter() - t1))
+        cand.mode_mask = cand.mask | inlier_labels(corr, T_est, self.config.nsm.inlier_threshold)
         return cand
+
+    def _score_gap(self, est: PoseEstimate, cand: _Candidate) -> float:
+        return score_gap(est, cand.corr, cand.transform, cand.mode, self.config.effort,
+                         self.config.nsm.inlier_threshold)
 
     def _near_any(self, T: np.ndarray, poses: list[np.ndarray]) -> bool:
         eff = self.config.effort
@@ -626,7 +659,7 @@ class Registrator:
         message = f'{self.method}+{cand.note}{trail}: {text}'
         gap, conf_gap, alternatives = 1.0, None, ()
         if best.estimate is not None:
-            gap = score_gap(best.estimate, cand.transform, eff)
+            gap = self._score_gap(best.estimate, cand)
         if others:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:

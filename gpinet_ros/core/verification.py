@@ -70,25 +70,22 @@ def _nearest(tree, query: np.ndarray, num_threads: int) -> tuple[np.ndarray, np.
 
 def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: np.ndarray,
                moved: np.ndarray, radius: float, threads: int) -> dict:
-    """Overlap (all points and structure points), tightness and normal agreement of the
-    cloud's sampled rows (`moved`: those rows moved by T) against `other`."""
-    normals = cloud.normals
+    """Overlap, tightness and normal agreement (all pairs and those of structure points) of
+    the cloud's sampled rows (`moved`: those rows moved by T) against `other`."""
     idx, dist = _nearest(other.icp.tree, moved, threads)
     close = dist < radius
     n = int(close.sum())
-    structure = cloud.structure_of(rows)              # only the sampled rows pay the 8-NN
-    ov_struct = float(close[structure].mean()) if structure.any() else 0.0
-    s_close = close & structure
-    s_tight = int((s_close & (dist < 0.5 * radius)).sum())
     if n == 0:
         return {'overlap': 0.0, 'matched': 0, 'sq_sum': 0.0, 'tight': 0, 'normal_sum': 0.0,
-                'overlap_structure': ov_struct, 's_matched': 0, 's_tight': 0}
-    d = dist[close]
-    n_moved = np.take(normals, rows[close], axis=0) @ T[:3, :3].T
+                's_matched': 0, 's_tight': 0}
+    d, paired = dist[close], rows[close]
+    tight = d < 0.5 * radius
+    structure = cloud.structure_of(paired)        # only the paired rows pay the 8-NN
+    n_moved = np.take(cloud.normals, paired, axis=0) @ T[:3, :3].T
     dots = np.abs(np.einsum('ij,ij->i', n_moved, np.take(other.normals, idx[close], axis=0)))
     return {'overlap': n / len(rows), 'matched': n, 'sq_sum': float((d ** 2).sum()),
-            'tight': int((d < 0.5 * radius).sum()), 'normal_sum': float(dots.sum()),
-            'overlap_structure': ov_struct, 's_matched': int(s_close.sum()), 's_tight': s_tight}
+            'tight': int(tight.sum()), 'normal_sum': float(dots.sum()),
+            's_matched': int(structure.sum()), 's_tight': int((structure & tight).sum())}
 
 
 def _range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -168,10 +165,10 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     acceptance.overlap_radius in the other, both directions), rmse (m) of those pairs and
     rmse_ratio (rmse / radius), tight_share (share of the pairs within half the radius:
     about 1 for a correct pose, the share of volume, ~1/4, for chance partners),
-    normal_agreement (mean |n_src . n_tgt| over the pairs), overlap_structure (the smaller
-    overlap of the points off planes, CloudFeatures.structure) and structure_tight_share
-    (tight_share of those points: box-like rooms fit each other on their walls under wrong
-    poses, their objects do not), free_space_violation (share of
+    normal_agreement (mean |n_src . n_tgt| over the pairs), structure_tight_share
+    (tight_share of the pairs whose point is off planes, CloudFeatures.structure: box-like
+    rooms fit each other on their walls under wrong poses, their objects do not; only
+    paired points pay for that test), free_space_violation (share of
     source points in the target's free space; 0 when acceptance.free_space is off),
     constraint (core/degeneracy.py, the smaller of both clouds), matched (pairs in all),
     slide_left (only for a pose under acceptance.min_constraint that passes the other tests:
@@ -203,7 +200,6 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         'tight_share': (fwd['tight'] + bwd['tight']) / matched if matched else 0.0,
         'normal_agreement': ((fwd['normal_sum'] + bwd['normal_sum']) / matched
                              if matched else 0.0),
-        'overlap_structure': min(fwd['overlap_structure'], bwd['overlap_structure']),
         'structure_tight_share': ((fwd['s_tight'] + bwd['s_tight'])
                                   / max(1, fwd['s_matched'] + bwd['s_matched'])),
         'free_space_violation': 0.0,

@@ -408,6 +408,39 @@ def test_symmetric_room_registers_to_the_true_pose(indoor):
     assert 'icp beyond max_correction' in res.message
 
 
+def test_same_mode_hypotheses_are_not_rivals():
+    """A hypothesis resting mostly on the chosen pose's inliers is that pose from another seed
+    (left out of score_gap and of the rival check); one on other correspondences is a rival,
+    however the supports compare."""
+    from gpinet_ros.core.pipeline import same_mode, score_gap
+
+    rng = np.random.default_rng(5)
+    src = rng.uniform(-3, 3, (300, 3))
+    rival_R = axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.radians(90.0))
+    # 0-99 fit the identity, 100-159 the 90 deg rival, the rest fit neither
+    tgt = np.concatenate([src[:100], src[100:160] @ rival_R.T, rng.uniform(-3, 3, (140, 3))])
+    corr = np.hstack([src, tgt]).astype(np.float32)
+    chosen = np.eye(4)
+    chosen_mask = np.zeros(300, bool)
+    chosen_mask[:100] = True
+    nearby = make_transform(np.eye(3), np.array([0.35, 0.0, 0.0]))   # distinct, same inliers
+    nearby_mask = np.linalg.norm(src + [0.35, 0, 0] - tgt, axis=1) < 0.5
+    assert nearby_mask[:100].all() and nearby_mask[100:160].mean() < 0.5
+    rival = make_transform(rival_R, np.zeros(3))
+    assert same_mode(corr, nearby, chosen_mask, 0.5, 0.5)
+    assert not same_mode(corr, nearby, chosen_mask, 0.5, 0.0)          # 0 turns it off
+    assert not same_mode(corr, rival, chosen_mask, 0.5, 0.5)
+    eff = SimpleNamespace(distinct_deg=15.0, distinct_m=0.3, same_mode_share=0.5)
+    est = SimpleNamespace(hypotheses=np.stack([chosen, nearby, rival]),
+                          support=np.array([100, 95, 60]))
+    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == pytest.approx(0.4)
+    eff.same_mode_share = 0.0                    # as before: the nearby seed counts
+    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == pytest.approx(0.05)
+    est.support = np.array([100, 95, 0])
+    eff.same_mode_share = 0.5
+    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == 1.0   # no other mode
+
+
 def test_distinct_mask_and_order_agree_with_the_pairwise_check():
     """The vectorised distinct_mask is `distinct` for every pose (a non-finite one too), and
     distinct_order keeps exactly the hypotheses the pairwise rule keeps (finite ones)."""
