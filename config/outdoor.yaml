@@ -70,7 +70,7 @@
       max_slide: 0.25
       min_confidence: 0.5
       overlap_radius: 1.0
-      max_verify_points: 3000
+      max_verify_points: 2000
       free_space: true
       max_free_space: 0.06
       free_space_bin_deg: 1.0

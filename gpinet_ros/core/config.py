@@ -324,11 +324,11 @@ def profile_config(profile: str) -> GPINetConfig:
             # Correct LiDAR poses 10-20 m apart carry 3-17 FPFH inliers: the inlier gates
             # only pre-filter, verification decides. Plane / corridor scores stay under
             # 0.002; synthetic streets with a correct pose score 0.02-0.04 (0.05 rejected them).
-            # 3000 verified points per direction, not 5000: the same decisions on all four
-            # verification splits, 1.5 ms less per new LiDAR pair (results/
-            # bench_verification_outdoor_3000.txt)
+            # 2000 verified points per direction, not 5000: the same decisions on all four
+            # verification splits, 3 ms less per new LiDAR pair (results/
+            # bench_verification_outdoor_2000.txt)
             acceptance=AcceptanceConfig(min_constraint=0.015,
-                                        overlap_radius=1.0, max_verify_points=3000,
+                                        overlap_radius=1.0, max_verify_points=2000,
                                         # correct LiDAR poses stay under 3% (calib split)
                                         max_free_space=0.06),
             # no outdoor pose was sure and wrong on any split: the contest (a fifth of the
