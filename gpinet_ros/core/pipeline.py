@@ -196,8 +196,9 @@ def same_mode(corr: np.ndarray, T: np.ndarray, chosen_mask: np.ndarray, threshol
               share: float) -> bool:
     """Whether at least `share` of hypothesis T's inliers are inliers of the chosen pose too:
     the same solution reached from another seed, a few degrees or decimetres off, which ICP
-    brings back (room/748's first runner-up shares 63 of its 70). A rival of a symmetric
-    scene rests on other correspondences (room/748's true pose: 3 of 33). share 0: never."""
+    brings back (room/748's best distinct one, 8 deg off, shares 42 of its 57). A rival of a
+    symmetric scene rests on other correspondences (room/748's true pose: 3 of 33).
+    share 0: never."""
     mine = inlier_labels(corr, T, threshold)
     n = int(mine.sum())
     return share > 0 and n > 0 and int((mine & chosen_mask).sum()) >= share * n
