@@ -382,6 +382,11 @@ class Registrator:
                 origin = f'found by the {eff.keypoints}-keypoint search'
                 rivals = rivals + [dataclasses.replace(doubt.chosen, origin=origin)]
             unreproduced = self._unreproduced(best.chosen, doubt)
+            # the wider search's pose may be the true one (room/201: 0.986 against 0.859, and
+            # tighter): it replaces the unsure choice like a runner-up, which it came from
+            best, rivals, promoted = self._promoted(best, rivals)
+            if promoted:
+                contested, unreproduced = True, ''
         return self._result(best, attempts, rivals, timings, unreproduced, contested)
 
     # --- private steps ------------------------------------------------------------------------

@@ -305,20 +305,24 @@ def test_ambiguity_rule(indoor, chosen_conf, rival_conf, ambiguous):
     assert res.confidence_gap == pytest.approx(chosen_conf - rival_conf)
 
 
-@pytest.mark.parametrize('found_m,found_conf,seeds_m,doubt,rejected', [
-    (1.0, 0.97, 0.0, True, 'keypoint search'),  # a distinct pose that verifies as well
-    (0.05, 0.97, 0.0, True, ''),        # it finds the same pose again: no doubt left
-    (3.0, 0.10, 0.0, True, ''),         # a rejected pose, but seeds near ours: reproduced
-    (3.0, 0.10, 3.0, True, 'not reproduced'),   # no seed near ours (two different rooms)
-    (1.0, 0.97, 0.0, False, ''),        # effort.doubt_unsure off: the runner-ups alone judge
+@pytest.mark.parametrize('found_m,found_conf,found_tight,seeds_m,doubt,outcome', [
+    (1.0, 0.97, 0.93, 0.0, True, 'ambiguous'),   # a distinct pose verifies higher, as tight
+    (1.0, 0.97, 0.97, 0.0, True, 'promoted'),    # ... and clearly tighter: the true pose
+    (1.0, 0.80, 0.93, 0.0, True, 'ambiguous'),   # a distinct pose verifies about as well
+    (0.05, 0.97, 0.93, 0.0, True, 'ok'),         # it finds the same pose again: no doubt left
+    (3.0, 0.10, 0.93, 0.0, True, 'ok'),          # a rejected pose, but seeds near ours
+    (3.0, 0.10, 0.93, 3.0, True, 'not reproduced'),   # no seed near ours (two different rooms)
+    (1.0, 0.97, 0.93, 0.0, False, 'ok'),         # effort.doubt_unsure off: runner-ups alone
 ])
 def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found_m, found_conf,
-                                                                   seeds_m, doubt, rejected):
+                                                                   found_tight, seeds_m, doubt,
+                                                                   outcome):
     """An accepted pose under effort.sure_confidence that no runner-up makes ambiguous is
-    checked against the effort.keypoints search: it is ambiguous when that search finds a
-    distinct pose that verifies as well (synthetic room/201: the right pose's hypotheses
-    carried too few FPFH inliers to be among the runner-ups), and unreproduced when none of
-    that search's hypotheses comes near it (rooms/760_vs_761: two different box rooms)."""
+    checked against the effort.keypoints search. A distinct pose found there that verifies
+    higher and fits clearly tighter replaces it (synthetic room/201: the right pose's
+    hypotheses carried too few FPFH inliers to be among the runner-ups; it verifies at 0.986
+    against 0.859); one that verifies as well makes it ambiguous; none of that search's
+    hypotheses near it leaves it unreproduced (rooms/760_vs_761: two different box rooms)."""
     reg = Registrator(with_overrides(indoor.config, {'effort.doubt_unsure': doubt}))
     clouds = SimpleNamespace(constraint=0.3, timings_ms={})
 
@@ -326,10 +330,10 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
         return SimpleNamespace(hypotheses=make_transform(np.eye(3), np.array([t, 0, 0]))[None],
                                support=np.array([10]), agreement=1.0)
 
-    def candidate(conf, t):
+    def candidate(conf, t, tight=0.93):
         return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
                           np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
-                          _verified(conf, 0.93), '')
+                          _verified(conf, tight), '')
 
     first = _Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate(0.0),
                      candidate(0.85, 0.0))
@@ -338,16 +342,20 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
     def escalate(step, src, tgt):
         searched.append(step)
         return _Attempt(step, src, tgt, first.corr, estimate(seeds_m),
-                        candidate(found_conf, found_m))
+                        candidate(found_conf, found_m, found_tight))
 
     reg._attempt = lambda *args, **kw: first
     reg._rivals = lambda *args, **kw: []            # no runner-up comes near
     reg._escalate = escalate
     res = reg.register_features(clouds, clouds)
     assert searched == (['keypoints'] if doubt else [])
-    assert res.success is not bool(rejected), res.message
-    assert ('keypoint search' in res.message) is bool(rejected)
-    assert rejected in res.message
+    assert res.success is (outcome in ('ok', 'promoted')), res.message
+    if res.success:
+        assert res.transform[0, 3] == (found_m if outcome == 'promoted' else 0.0)
+    assert ('found by the 5000-keypoint search, promoted' in res.message) is (
+        outcome == 'promoted')
+    assert ('ambiguous' in res.message) is (outcome == 'ambiguous')
+    assert ('not reproduced' in res.message) is (outcome == 'not reproduced')
     assert ('doubt_keypoints' in res.timings_ms) is doubt
 
 
