@@ -68,6 +68,7 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
                             'rejected_correct_degenerate', 'unobservable',
                             'rejected_correct_unobservable'], 0)
     verify_ms, escalate_ms, first_ms, samples, verify_cost = [], [], [], [], []
+    beyond_ms = []          # first-attempt pairs: the call's time past match + estimate + ICP
     slide_ms, doubt_ms = [], []
     for pair in labelled_pairs(profile, split):
         src, tgt = reg.features(pair.src), reg.features(pair.tgt)
@@ -108,6 +109,8 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
             escalate_ms.append(esc)
         else:
             first_ms.append(wall)
+            beyond_ms.append(wall - sum(res.timings_ms.get(k, 0.0)
+                                        for k in ('match', 'estimate', 'icp')))
         log(f'  {pair.name:34s} {"acc" if res.success else "rej"} '
             f'{"correct" if ok else "wrong  "} conf {res.confidence_score:.3f} '
             f'attempts {",".join(res.attempts):28s} today {"acc" if ref.success else "rej"} '
@@ -127,6 +130,8 @@ def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True
     counts['escalated'] = len(escalate_ms)
     counts['escalate_ms_median'] = float(np.median(escalate_ms)) if escalate_ms else 0.0
     counts['first_attempt_ms_median'] = float(np.median(first_ms)) if first_ms else 0.0
+    beyond = np.array(beyond_ms) if beyond_ms else np.zeros(1)
+    counts['beyond_today_ms'] = tuple(np.percentile(beyond, [50, 90, 100]))
     return counts, samples
 
 
@@ -220,9 +225,10 @@ def main(argv: list[str] | None = None) -> int:
     print('| profile | ' + ' | '.join(c[1] for c in cols)
           + ' | verify ms in the run, median / max | verify best-of-5 new pair wall / CPU ms'
           ' | seen clouds wall / CPU ms | escalated pairs | escalation ms median |'
-          ' first-attempt pair ms median | slide-tested pairs, median ms |'
+          ' first-attempt pair ms median | of it beyond today (match, estimate, ICP),'
+          ' median / p90 / max ms | slide-tested pairs, median ms |'
           ' doubted pairs, median ms |')
-    print('|' + '---|' * (len(cols) + 9))
+    print('|' + '---|' * (len(cols) + 10))
     for profile, r in rows.items():
         print(f'| {profile} | ' + ' | '.join(str(r[c[0]]) for c in cols)
               + f' | {r["verify_ms_median"]:.1f} / {r["verify_ms_max"]:.1f} | '
@@ -230,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
               f'{r["verify_warm_wall_ms"]:.1f} / {r["verify_warm_cpu_ms"]:.1f} | '
               f'{r["escalated"]} | {r["escalate_ms_median"]:.0f} | '
               f'{r["first_attempt_ms_median"]:.0f} | '
+              + ' / '.join(f'{v:.0f}' for v in r['beyond_today_ms']) + ' | '
               f'{r["slide_tested"]}, {r["slide_ms_median"]:.0f} | '
               f'{r["doubted"]}, {r["doubt_ms_median"]:.0f} |')
     for profile, rows_ in samples.items():
