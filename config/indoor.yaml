@@ -85,7 +85,7 @@
       doubt_unsure: true
       ambiguity_tight_z: 2.0
       rival_gap: 0.55
-      rival_tries: 6
+      rival_tries: 3
       same_mode_share: 0.5
       top_k: 1
       distinct_deg: 15.0

@@ -194,9 +194,11 @@ class EffortConfig:
                                     'of its FPFH support (a symmetric or repetitive scene) is '
                                     'checked against its rivals like an unsure one; 0 = never',
                               0.0, 1.0)
-    rival_tries: int = _param(6, 'runner-up hypotheses refined (ICP) and verified at most when '
-                                 'a sure pose is contested (rival_gap): several can converge '
-                                 'onto one pose', 1, 1000)
+    # rival_tries: with same-mode runner-ups skipped, room/748's truth and room/739's twin are
+    # found within 2 tries; 3 and 6 gave the same decisions on all four splits
+    rival_tries: int = _param(3, 'runner-up hypotheses of another mode refined (ICP) and '
+                                 'verified at most when a sure pose is contested (rival_gap)',
+                              1, 1000)
     same_mode_share: float = _param(0.5, 'a hypothesis at least this share of whose FPFH '
                                          'inliers are inliers of the accepted pose too is that '
                                          'pose from another seed, not a rival: it is left out '
