@@ -188,7 +188,7 @@ class EffortConfig:
                                            "below the chosen pose's (large = confidence "
                                            'alone)', 0.0, 1000.0)
     # rival_gap: synthetic room/748 (calib_extra split), sure and 120 deg off, has a score gap
-    # of 0.51 to the hypothesis of another mode that leads ICP to the truth (4th runner-up)
+    # of 0.51 to its best hypothesis of another mode; the one leading ICP to the truth is next
     rival_gap: float = _param(0.55, 'a sure pose whose best hypothesis of another mode '
                                     '(score_gap, same_mode_share) has more than 1 - rival_gap '
                                     'of its FPFH support (a symmetric or repetitive scene) is '
@@ -333,8 +333,8 @@ def profile_config(profile: str) -> GPINetConfig:
                                         overlap_radius=1.0, max_verify_points=2000,
                                         # correct LiDAR poses stay under 3% (calib split)
                                         max_free_space=0.06),
-            # no outdoor pose was sure and wrong on any split: the contest (a fifth of the
-            # sure LiDAR pairs at 0.25) is insurance, at the gap indoor first used
+            # no outdoor pose was sure and wrong on any split: the contest (4 of 113 sure LiDAR
+            # pairs at 0.25, results/rival_modes.txt) is insurance, at the gap indoor first used
             effort=EffortConfig(time_budget_ms=1500.0, max_seeds=300, distinct_deg=5.0,
                                 distinct_m=0.6, rival_gap=0.25),
         )

@@ -352,8 +352,8 @@ class Registrator:
                 tried = [a for a in attempts if a.chosen is not None]
                 best = max(tried, key=lambda a: _conf(a.chosen)) if tried else first
         unsure = _ok(best) and _conf(best.chosen) < eff.sure_confidence
-        # A sure pose with a close FPFH runner-up (a symmetric or repetitive scene) is checked
-        # against its rivals too: the runner-up may be the true pose (room/748)
+        # A sure pose with a well-supported runner-up of another mode (a symmetric or
+        # repetitive scene) is checked against its rivals too: it may be the true pose (room/748)
         contested = (_ok(best) and not unsure and best.estimate is not None
                      and self._score_gap(best.estimate, best.chosen) < eff.rival_gap)
         unreproduced = ''
