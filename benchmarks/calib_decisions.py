@@ -41,11 +41,11 @@ from gpinet_ros.learning.verification_sets import (candidates, is_correct, label
 class Recorder(Registrator):
     """The pipeline, unchanged, that keeps the chosen candidate and its rivals."""
 
-    def _result(self, best, attempts, rivals, timings):
+    def _result(self, best, attempts, rivals, timings, *args, **kwargs):
         self.last = (best, rivals)
         if not rivals and best.estimate is not None and best.chosen is not None:
             self.last = (best, self._rivals(best, self.config.effort.rivals))
-        return super()._result(best, attempts, rivals, timings)
+        return super()._result(best, attempts, rivals, timings, *args, **kwargs)
 
 
 def facing(points: np.ndarray, normals: np.ndarray, kind: str, motion: np.ndarray,
