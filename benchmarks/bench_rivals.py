@@ -4,11 +4,11 @@
     python benchmarks/bench_rivals.py [--profiles indoor,outdoor] [--splits test,fresh]
 
 An accepted pose is checked against its runner-up hypotheses when it is unsure (confidence
-under effort.sure_confidence) or contested (sure, but a distinct hypothesis has nearly its FPFH
-support: score_gap < effort.rival_gap). Per pair: the decision, the confidence, the score gap,
-the time of the rival check (timings 'rivals') and of the first attempt (match, estimate, ICP,
-verification). The table counts the pairs that verified on the first attempt and what the
-check added to them.
+under effort.sure_confidence) or contested (sure, but a hypothesis of another mode has nearly
+its FPFH support: score_gap < effort.rival_gap). Per pair: the decision, the confidence, the
+score gap, the time of the rival check (timings 'rivals') and of the first attempt (match,
+estimate, ICP, verification). The table counts the pairs that verified on the first attempt
+and what the check added to them.
 """
 
 from __future__ import annotations

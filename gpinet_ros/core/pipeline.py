@@ -354,8 +354,9 @@ class Registrator:
         unsure = _ok(best) and _conf(best.chosen) < eff.sure_confidence
         # A sure pose with a well-supported runner-up of another mode (a symmetric or
         # repetitive scene) is checked against its rivals too: it may be the true pose (room/748)
-        contested = (_ok(best) and not unsure and best.estimate is not None
-                     and self._score_gap(best.estimate, best.chosen) < eff.rival_gap)
+        # (score_gap costs 1-4 ms: once per chosen pose, again only when a promotion changes it)
+        gap = self._score_gap(best)
+        contested = _ok(best) and not unsure and gap < eff.rival_gap
         unreproduced = ''
         if (need_rivals or unsure or contested) and not rivals and best.estimate is not None:
             t0 = time.perf_counter()
@@ -366,7 +367,8 @@ class Registrator:
             timings['rivals'] = 1e3 * (time.perf_counter() - t0)
         if (unsure or contested) and rivals:
             best, rivals, promoted = self._promoted(best, rivals)
-            contested = contested or promoted
+            if promoted:
+                contested, gap = True, self._score_gap(best)
             unsure = _conf(best.chosen) < eff.sure_confidence
         if (unsure and eff.doubt_unsure and 'keypoints' in self._escalation_steps()
                 and 'keypoints' not in (a.name for a in attempts)
@@ -386,8 +388,8 @@ class Registrator:
             # tighter): it replaces the unsure choice like a runner-up, which it came from
             best, rivals, promoted = self._promoted(best, rivals)
             if promoted:
-                contested, unreproduced = True, ''
-        return self._result(best, attempts, rivals, timings, unreproduced, contested)
+                contested, unreproduced, gap = True, '', self._score_gap(best)
+        return self._result(best, attempts, rivals, timings, unreproduced, contested, gap)
 
     # --- private steps ------------------------------------------------------------------------
     def _escalation_steps(self) -> list[str]:
@@ -514,7 +516,11 @@ class Registrator:
         cand.mode_mask = cand.mask | inlier_labels(corr, T_est, self.config.nsm.inlier_threshold)
         return cand
 
-    def _score_gap(self, est: PoseEstimate, cand: _Candidate) -> float:
+    def _score_gap(self, attempt: _Attempt) -> float:
+        """score_gap of the attempt's chosen pose; 1.0 without an estimate or a pose."""
+        est, cand = attempt.estimate, attempt.chosen
+        if est is None or cand is None:
+            return 1.0
         return score_gap(est, cand.corr, cand.transform, cand.mode, self.config.effort,
                          self.config.nsm.inlier_threshold)
 
@@ -621,10 +627,11 @@ class Registrator:
         return dataclasses.replace(best, chosen=winner), rest, True
 
     def _result(self, best: _Attempt, attempts: list[_Attempt], rivals: list[_Candidate],
-                timings: dict, unreproduced: str = '',
-                contested: bool = False) -> RegistrationResult:
-        """contested: the chosen pose must beat its rivals even when sure (a close FPFH
-        runner-up, or a rival promoted over the first choice)."""
+                timings: dict, unreproduced: str = '', contested: bool = False,
+                gap: float | None = None) -> RegistrationResult:
+        """contested: the chosen pose must beat its rivals even when sure (a well-supported
+        runner-up of another mode, or a rival promoted over the first choice); gap: its
+        score_gap when the caller has it (computed here otherwise)."""
         timings = dict(timings, total=sum(timings.values()))
         names = tuple(a.name for a in attempts)
         trail = f' [{",".join(names[1:])}]' if len(names) > 1 else ''
@@ -663,9 +670,9 @@ class Registrator:
         else:
             text = cand.prefilter or v.reason
         message = f'{self.method}+{cand.note}{trail}: {text}'
-        gap, conf_gap, alternatives = 1.0, None, ()
-        if best.estimate is not None:
-            gap = self._score_gap(best.estimate, cand)
+        conf_gap, alternatives = None, ()
+        if gap is None:
+            gap = self._score_gap(best)
         if others:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:
