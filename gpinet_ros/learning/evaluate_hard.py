@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -112,9 +113,36 @@ def _correspondences(src, tgt, T, config) -> tuple[np.ndarray, np.ndarray] | Non
     return corr, inlier_labels(corr, T, config.nsm.inlier_threshold)
 
 
+def sign_test(won: int, lost: int) -> float:
+    """Two-sided exact sign test on the discordant pairs (McNemar's exact test): how likely a
+    split at least this lopsided is when neither method is better."""
+    n = won + lost
+    tail = sum(math.comb(n, i) for i in range(min(won, lost) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def paired(successes: dict[str, dict[str, list[bool]]], against: dict[str, str]
+           ) -> dict[str, dict[str, dict[str, Any]]]:
+    """{set: {method: {'vs', 'won', 'lost', 'p'}}}: the pairs `method` registers and
+    `against[method]` does not (won), the reverse (lost), and the sign test's p. Small sets
+    differ by a pair or two; this says whether such a difference means anything."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for set_name, by_method in successes.items():
+        for name, ref in against.items():
+            if name not in by_method or ref not in by_method:
+                continue
+            a, b = by_method[name], by_method[ref]
+            won = sum(x and not y for x, y in zip(a, b))
+            lost = sum(y and not x for x, y in zip(a, b))
+            out.setdefault(set_name, {})[name] = {'vs': ref, 'won': won, 'lost': lost,
+                                                  'p': round(sign_test(won, lost), 4)}
+    return out
+
+
 def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_samples: int,
              real: bool = True, data_dir: Path = ROOT / 'data', log=print) -> dict[str, Any]:
-    """{'sets': {set: {method: summary}}, 'bins': {bin: {method: summary}}}."""
+    """{'sets': {set: {method: summary}}, 'bins': {bin: {method: summary}}, 'paired': see
+    `paired`: every weights file against NSM, and later ones against the first too}."""
     from ..core.config import profile_config
     from ..core.pipeline import estimate_pose
     from ..core.profiles import success_thresholds
@@ -125,13 +153,15 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
     config = profile_config(profile)
     sets: dict[str, dict] = {}
     bins: dict[str, dict] = {}
+    successes: dict[str, dict[str, list[bool]]] = {}
     if cache and max_samples > 0:
         data = judged_split(cache, profile)
         for name, scorer in scorers.items():
             t0 = time.perf_counter()
             rows = pair_rows(scorer, data, profile, max_samples, nsm=config.nsm)
-            sets.setdefault(f'synthetic hard ({Path(cache).name})', {})[name] = \
-                summarize_pairs(rows)
+            set_name = f'synthetic hard ({Path(cache).name})'
+            sets.setdefault(set_name, {})[name] = summarize_pairs(rows)
+            successes.setdefault(set_name, {})[name] = [r['metrics'].success for r in rows]
             for bin_name, s in binned(rows, HARD_BINS):
                 bins.setdefault(bin_name, {})[name] = s
             log(f'{cache}: {name} {summarize_pairs(rows)} ({time.perf_counter() - t0:.0f} s)')
@@ -156,9 +186,16 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
         for set_name, by_method in per_set.items():
             for name, rows in by_method.items():
                 sets.setdefault(set_name, {})[name] = summarize_pairs(rows)
+                successes.setdefault(set_name, {})[name] = [r['metrics'].success for r in rows]
             log(f'{set_name}: ' + '; '.join(f'{n} RR {s["RR"]:.3f} F1 {s["F1"]:.3f}'
                                             for n, s in sets[set_name].items()))
-    return {'profile': profile, 'sets': sets, 'bins': bins}
+    weights = [n for n in scorers if n != 'nsm']
+    against = {n: 'nsm' for n in weights}
+    pairs = paired(successes, against)
+    for name in weights[1:]:                   # later weights against the first given
+        for set_name, by_method in paired(successes, {name: weights[0]}).items():
+            pairs.setdefault(set_name, {})[f'{name} vs first'] = by_method[name]
+    return {'profile': profile, 'sets': sets, 'bins': bins, 'paired': pairs}
 
 
 def markdown(report: dict[str, Any]) -> list[str]:
@@ -174,6 +211,14 @@ def markdown(report: dict[str, Any]) -> list[str]:
                  if not any(v.get('pairs') for v in ms.values())]
         if empty:
             lines += ['', 'Empty bins: ' + ', '.join(empty) + '.']
+    if report.get('paired'):
+        lines += ['', f'### {report["profile"]}: pair by pair (registered by one, not the other; '
+                  'exact sign test)', '', '| set | method | against | won | lost | p |',
+                  '|---|---|---|---|---|---|']
+        for set_name, by_method in report['paired'].items():
+            for name, c in by_method.items():
+                lines.append(f'| {set_name} | {name.removesuffix(" vs first")} | {c["vs"]} | '
+                             f'{c["won"]} | {c["lost"]} | {c["p"]:.3f} |')
     return lines
 
 
