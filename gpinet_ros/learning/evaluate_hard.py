@@ -139,6 +139,14 @@ def paired(successes: dict[str, dict[str, list[bool]]], against: dict[str, str]
     return out
 
 
+def _outvoted(corr, labels, T_est, config) -> bool:
+    """True when at least as many correspondences agree with the wrong pose as with the true
+    one: the front end outvotes the truth, and counting agreement cannot recover it."""
+    from .data import inlier_labels
+
+    return int(inlier_labels(corr, T_est, config.nsm.inlier_threshold).sum()) >= int(labels.sum())
+
+
 def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_samples: int,
              real: bool = True, data_dir: Path = ROOT / 'data', log=print) -> dict[str, Any]:
     """{'sets': {set: {method: summary}}, 'bins': {bin: {method: summary}}, 'paired': see
@@ -179,16 +187,20 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
                     else config.nsm
                 t0 = time.perf_counter()
                 est = estimate_pose(corr, nsm, scorer=scorer)
+                dt = time.perf_counter() - t0
                 m = pair_metrics(est.transform, T, est.inlier_mask, labels, re_max, te_max)
+                outvoted = not m.success and _outvoted(corr, labels, est.transform, config)
                 per_set.setdefault(set_name, {}).setdefault(name, []).append(
-                    {'metrics': m, 'time_s': time.perf_counter() - t0,
-                     'inlier_ratio': float(labels.mean())})
+                    {'metrics': m, 'time_s': dt, 'inlier_ratio': float(labels.mean()),
+                     'outvoted': outvoted})
         for set_name, by_method in per_set.items():
             for name, rows in by_method.items():
-                sets.setdefault(set_name, {})[name] = summarize_pairs(rows)
+                sets.setdefault(set_name, {})[name] = {
+                    **summarize_pairs(rows), 'outvoted': sum(r['outvoted'] for r in rows)}
                 successes.setdefault(set_name, {})[name] = [r['metrics'].success for r in rows]
-            log(f'{set_name}: ' + '; '.join(f'{n} RR {s["RR"]:.3f} F1 {s["F1"]:.3f}'
-                                            for n, s in sets[set_name].items()))
+            log(f'{set_name}: ' + '; '.join(
+                f'{n} RR {s["RR"]:.3f} F1 {s["F1"]:.3f} ({s["outvoted"]} failures outvoted)'
+                for n, s in sets[set_name].items()))
     weights = [n for n in scorers if n != 'nsm']
     against = {n: 'nsm' for n in weights}
     pairs = paired(successes, against)
@@ -203,6 +215,14 @@ def markdown(report: dict[str, Any]) -> list[str]:
 
     lines = [f'### {report["profile"]}: sets (RR / F1 at the profile budget)', '']
     lines += compare_table([(s, m, v) for s, ms in report['sets'].items() for m, v in ms.items()])
+    outvoted = [f'{s} {m} {v["outvoted"]} of {round(v["pairs"] * (1 - v["RR"]))}'
+                for s, ms in report['sets'].items() for m, v in ms.items()
+                if 'outvoted' in v and v['RR'] < 1]
+    if outvoted:
+        lines += ['', 'Failures on the real sets where more correspondences agree with the wrong '
+                  'pose than with the true one (to get them, a scorer must rank fewer agreeing '
+                  'correspondences above more): '
+                  + '; '.join(outvoted) + '.']
     if report['bins']:
         lines += ['', f'### {report["profile"]}: synthetic hard split by difficulty bin', '']
         lines += compare_table([(b, m, v) for b, ms in report['bins'].items()
