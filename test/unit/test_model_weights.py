@@ -157,9 +157,9 @@ def test_front_end_mismatch_warns_at_load(trained, tmp_path):
 
 @pytest.mark.parametrize('profile', ['indoor', 'outdoor'])
 def test_shipped_weights_front_end_matches_profile(profile):
-    """Weights that record their front end must match the profile's. The weights shipped
-    before front ends were recorded (outdoor: trained at 0.3 m voxels, the profile is 0.5 m)
-    record none: those are expected failures until retrained weights ship."""
+    """The shipped weights record the front end they were trained on, and it is the profile's:
+    a change to the profile's voxel, FPFH or keypoint budget fails here until they are
+    retrained."""
     from pathlib import Path
 
     from gpinet_ros.core.config import profile_config
@@ -167,7 +167,5 @@ def test_shipped_weights_front_end_matches_profile(profile):
 
     path = Path(__file__).resolve().parents[2] / 'weights' / f'gpinet_{profile}.pt'
     meta = read_weights(path)['meta']
-    why = front_end_mismatch(meta, profile_config(profile))
-    if 'front_end' not in meta:
-        pytest.xfail(f'{path.name} predates recorded front ends ({why}): retrain')
-    assert why == ''
+    assert 'front_end' in meta, f'{path.name} records no front end: retrain'
+    assert front_end_mismatch(meta, profile_config(profile)) == ''
