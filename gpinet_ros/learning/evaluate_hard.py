@@ -12,6 +12,8 @@ Real sets (data/, never trained on; nothing here is tuned on them):
   indoor:  the 3DMatch pair under 8 random rotations and 8 half-space crops.
 Both methods see the same correspondences (one front end per pair) and the same pipeline
 (NMS seeds, two-stage NSM, IRLS refinement; no ICP), success per the paper's thresholds.
+Pair by pair, it counts the pairs one method registers and the other does not, with the exact
+sign test's p, and on the real sets the failures the front end makes unreachable by counting.
 """
 
 from __future__ import annotations
@@ -219,9 +221,9 @@ def markdown(report: dict[str, Any]) -> list[str]:
                 for s, ms in report['sets'].items() for m, v in ms.items()
                 if 'outvoted' in v and v['RR'] < 1]
     if outvoted:
-        lines += ['', 'Failures on the real sets where more correspondences agree with the wrong '
-                  'pose than with the true one (to get them, a scorer must rank fewer agreeing '
-                  'correspondences above more): '
+        lines += ['', 'Failures on the real sets where at least as many correspondences agree '
+                  'with the wrong pose as with the true one (to get them, a scorer must rank '
+                  'fewer agreeing correspondences above more): '
                   + '; '.join(outvoted) + '.']
     if report['bins']:
         lines += ['', f'### {report["profile"]}: synthetic hard split by difficulty bin', '']
