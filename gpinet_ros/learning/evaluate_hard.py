@@ -141,12 +141,12 @@ def paired(successes: dict[str, dict[str, list[bool]]], against: dict[str, str]
     return out
 
 
-def _outvoted(corr, labels, T_est, config) -> bool:
-    """True when at least as many correspondences agree with the wrong pose as with the true
-    one: the front end outvotes the truth, and counting agreement cannot recover it."""
+def _agreement(corr, T, config) -> int:
+    """How many correspondences agree with pose T. A failure whose wrong pose gets at least the
+    true pose's agreement is "outvoted": counting agreement cannot recover it."""
     from .data import inlier_labels
 
-    return int(inlier_labels(corr, T_est, config.nsm.inlier_threshold).sum()) >= int(labels.sum())
+    return int(inlier_labels(corr, T, config.nsm.inlier_threshold).sum())
 
 
 def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_samples: int,
@@ -191,7 +191,12 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
                 est = estimate_pose(corr, nsm, scorer=scorer)
                 dt = time.perf_counter() - t0
                 m = pair_metrics(est.transform, T, est.inlier_mask, labels, re_max, te_max)
-                outvoted = not m.success and _outvoted(corr, labels, est.transform, config)
+                outvoted = False
+                if not m.success:
+                    wrong = _agreement(corr, est.transform, config)
+                    outvoted = wrong >= int(labels.sum())
+                    log(f'{set_name} {pair}: {name} failed; {wrong} correspondences agree '
+                        f'with its pose, {int(labels.sum())} with the true one')
                 per_set.setdefault(set_name, {}).setdefault(name, []).append(
                     {'metrics': m, 'time_s': dt, 'inlier_ratio': float(labels.mean()),
                      'outvoted': outvoted})

@@ -34,22 +34,20 @@ def test_markdown_lists_the_paired_table():
     assert '| crops | gpinet:b.pt | gpinet:a.pt | 1 | 4 | 0.375 |' in text
 
 
-def test_outvoted_compares_agreement_with_the_truth():
+def test_agreement_counts_correspondences_under_a_pose():
     import numpy as np
 
     from gpinet_ros.core.config import profile_config
-    from gpinet_ros.learning.evaluate_hard import _outvoted
+    from gpinet_ros.learning.evaluate_hard import _agreement
 
     rng = np.random.default_rng(0)
     src = rng.uniform(-2, 2, (30, 3))
     shift = np.eye(4)
-    shift[0, 3] = 1.0                                    # the wrong pose: 1 m along x
+    shift[0, 3] = 1.0                                    # a wrong pose: 1 m along x
     corr = np.hstack([src, src])                         # 10 agree with identity (the truth)
     corr[10:30, 3:] += shift[:3, 3]                      # 20 agree with the shift
-    truth = np.arange(30) < 10
     config = profile_config('indoor')
-    assert _outvoted(corr, truth, shift, config)
-    corr[20:30, 3:] = rng.uniform(5, 9, (10, 3))         # now only 10 agree with it: a tie
-    assert _outvoted(corr, truth, shift, config)
-    corr[19, 3:] = 50.0                                  # 9 against the truth's 10
-    assert not _outvoted(corr, truth, shift, config)
+    assert _agreement(corr, np.eye(4), config) == 10
+    assert _agreement(corr, shift, config) == 20
+    corr[20:30, 3:] = rng.uniform(5, 9, (10, 3))         # 10 of them moved away
+    assert _agreement(corr, shift, config) == 10
