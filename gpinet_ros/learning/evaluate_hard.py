@@ -131,8 +131,8 @@ def paired(successes: dict[str, dict[str, list[bool]]], against: dict[str, str]
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for set_name, by_method in successes.items():
         for name, ref in against.items():
-            if name not in by_method or ref not in by_method:
-                continue
+            if not by_method.get(name) or not by_method.get(ref):
+                continue                        # absent, or an empty bin
             a, b = by_method[name], by_method[ref]
             won = sum(x and not y for x, y in zip(a, b))
             lost = sum(y and not x for x, y in zip(a, b))
@@ -174,6 +174,9 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
             successes.setdefault(set_name, {})[name] = [r['metrics'].success for r in rows]
             for bin_name, s in binned(rows, HARD_BINS):
                 bins.setdefault(bin_name, {})[name] = s
+            for bin_name, key, lo, hi in HARD_BINS:  # the same bins, pair by pair
+                successes.setdefault(bin_name, {})[name] = [
+                    r['metrics'].success for r in rows if key in r and lo <= r[key] < hi]
             log(f'{cache}: {name} {summarize_pairs(rows)} ({time.perf_counter() - t0:.0f} s)')
     if real:
         re_max, te_max = success_thresholds(profile)

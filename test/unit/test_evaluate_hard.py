@@ -51,3 +51,7 @@ def test_agreement_counts_correspondences_under_a_pose():
     assert _agreement(corr, shift, config) == 20
     corr[20:30, 3:] = rng.uniform(5, 9, (10, 3))         # 10 of them moved away
     assert _agreement(corr, shift, config) == 10
+
+
+def test_paired_skips_empty_bins():
+    assert paired({'overlap <25%': {'nsm': [], 'gpinet:a.pt': []}}, {'gpinet:a.pt': 'nsm'}) == {}
