@@ -158,7 +158,7 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
     from ..core.profiles import success_thresholds
     from ..evaluation.metrics import pair_metrics
     from .data import HARD_BINS, judged_split
-    from .validation import binned, nsm_config, pair_rows, summarize_pairs
+    from .validation import bin_rows, nsm_config, pair_rows, summarize_pairs
 
     config = profile_config(profile)
     sets: dict[str, dict] = {}
@@ -172,12 +172,10 @@ def evaluate(profile: str, scorers: dict[str, Any], cache: str | None, max_sampl
             set_name = f'synthetic hard ({Path(cache).name})'
             sets.setdefault(set_name, {})[name] = summarize_pairs(rows)
             successes.setdefault(set_name, {})[name] = [r['metrics'].success for r in rows]
-            for bin_name, s in binned(rows, HARD_BINS):
-                bins.setdefault(bin_name, {})[name] = s
-            for bin_name, key, lo, hi in HARD_BINS:  # the same bins, pair by pair
-                successes.setdefault(bin_name, {})[name] = [
-                    r['metrics'].success for r in rows if key in r and lo <= r[key] < hi]
-            log(f'{cache}: {name} {summarize_pairs(rows)} ({time.perf_counter() - t0:.0f} s)')
+            for bin_name, sel in bin_rows(rows, HARD_BINS):
+                bins.setdefault(bin_name, {})[name] = summarize_pairs(sel)
+                successes.setdefault(bin_name, {})[name] = [r['metrics'].success for r in sel]
+            log(f'{cache}: {name} {sets[set_name][name]} ({time.perf_counter() - t0:.0f} s)')
     if real:
         re_max, te_max = success_thresholds(profile)
         per_set: dict[str, dict[str, list]] = {}

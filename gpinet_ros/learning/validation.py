@@ -60,13 +60,16 @@ def summarize_pairs(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
     return {'pairs': len(rows), **{k: round(v, 4) for k, v in out.items()}}
 
 
+def bin_rows(rows: Sequence[dict[str, Any]], bins: Sequence[tuple]
+             ) -> list[tuple[str, list[dict[str, Any]]]]:
+    """(bin name, its rows) for each (name, key, lo, hi) bin: lo <= row[key] < hi."""
+    return [(name, [r for r in rows if key in r and lo <= r[key] < hi])
+            for name, key, lo, hi in bins]
+
+
 def binned(rows: Sequence[dict[str, Any]], bins: Sequence[tuple]) -> list[tuple[str, dict]]:
-    """(bin name, summary) for each (name, key, lo, hi) bin: lo <= row[key] < hi."""
-    out = []
-    for name, key, lo, hi in bins:
-        sel = [r for r in rows if key in r and lo <= r[key] < hi]
-        out.append((name, summarize_pairs(sel)))
-    return out
+    """(bin name, summary) for each bin of `bin_rows`."""
+    return [(name, summarize_pairs(sel)) for name, sel in bin_rows(rows, bins)]
 
 
 def validate(model, dataset: Any, cfg) -> dict[str, float]:
