@@ -25,8 +25,8 @@ test: $(STAMP_BUILD)
 	@$(ROS_ENV); python -m pytest -q $(PYTEST_ARGS)
 
 bench: $(STAMP_BUILD)
-	@$(ROS_ENV); python benchmarks/bench_pipeline.py && python benchmarks/bench_model.py \
-		&& python benchmarks/bench_odometry.py
+	@$(ROS_ENV); python -m benchmarks.bench_pipeline && python -m benchmarks.bench_model \
+		&& python -m benchmarks.bench_odometry
 
 eval: $(STAMP_BUILD)
 	@$(ROS_ENV); gpinet-eval --pairs data/pairs.json --num-correspondences 250,500,1000,2500,5000 \

@@ -1,6 +1,6 @@
 """Inference time of GPI-Net variants on the CPU: a table over N correspondences.
 
-    python benchmarks/bench_model.py [--threads 2] [--sizes 250 500 1000 2500 5000] [--repeats 5]
+    python -m benchmarks.bench_model [--threads 2] [--sizes 250 500 1000 2500 5000] [--repeats 5]
                                      [--cpu-time] [--variants shipped]
 
 Times one `GPINet.score` call (both passes, pass-1 NSM included) under torch.inference_mode,
@@ -26,15 +26,13 @@ from __future__ import annotations
 
 import argparse
 from contextlib import contextmanager
-from pathlib import Path
 import sys
 import time
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from gpinet_ros.core.model import GPINet, ModelConfig, embedding, layers, sparse  # noqa: E402
-from gpinet_ros.core.nsm import spatial_compatibility  # noqa: E402
+from gpinet_ros.core.model import GPINet, ModelConfig, embedding, layers, sparse
+from gpinet_ros.core.nsm import spatial_compatibility
 
 VARIANTS = {
     'fast C64 L4 (shipped)': ModelConfig(channels=64, num_layers=4, sigma_d=0.6,

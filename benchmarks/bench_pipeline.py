@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Per-stage time of the registration pipeline on a KITTI scan pair and a 3DMatch pair.
 
-    python benchmarks/bench_pipeline.py [--repeat 7] [--method nsm|gpinet] [--set k=v ...]
+    python -m benchmarks.bench_pipeline [--repeat 7] [--method nsm|gpinet] [--set k=v ...]
 
 The KITTI row is the odometry case: the target's features are reused from the previous
 pair, so the front end (voxel -> correspondences) is computed for one scan per pair.
@@ -18,12 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from gpinet_ros.core.config import load_config, parse_override
+from gpinet_ros.core.io import read_points
+from gpinet_ros.core.pipeline import Registrator
 
-from gpinet_ros.core.config import load_config, parse_override  # noqa: E402
-from gpinet_ros.core.io import read_points  # noqa: E402
-from gpinet_ros.core.pipeline import Registrator  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _cases():

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """GPI-Net weights against the network-free NSM on a cached synthetic split, same samples.
 
-    python benchmarks/compare_on_cache.py --weights weights/gpinet_indoor.pt \
+    python -m benchmarks.compare_on_cache --weights weights/gpinet_indoor.pt \
         --cache cache/indoor/val [--num-correspondences 1000] [--max-samples 128]
 
 Both run the same pipeline (NMS seeds, two-stage NSM, IRLS refinement, no ICP) on the same
@@ -13,14 +13,12 @@ import dataclasses
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from gpinet_ros.core.config import profile_config  # noqa: E402
-from gpinet_ros.learning.data import CorrespondenceDataset  # noqa: E402
-from gpinet_ros.core.profiles import DEFAULT_PROFILE, success_thresholds  # noqa: E402
-from gpinet_ros.evaluation.metrics import pair_metrics, summarize  # noqa: E402
-from gpinet_ros.core.model.weights import load_weights  # noqa: E402
-from gpinet_ros.core.pipeline import estimate_pose  # noqa: E402
+from gpinet_ros.core.config import profile_config
+from gpinet_ros.learning.data import CorrespondenceDataset
+from gpinet_ros.core.profiles import DEFAULT_PROFILE, success_thresholds
+from gpinet_ros.evaluation.metrics import pair_metrics, summarize
+from gpinet_ros.core.model.weights import load_weights
+from gpinet_ros.core.pipeline import estimate_pose
 
 
 def main() -> int:

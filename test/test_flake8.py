@@ -12,6 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.linter
 def test_flake8():
     pytest.importorskip('flake8')
-    out = subprocess.run([sys.executable, '-m', 'flake8', 'gpinet_ros', 'test', 'benchmarks',
-                          'launch', 'setup.py'], cwd=REPO, capture_output=True, text=True)
+    paths = ['gpinet_ros', 'test', 'benchmarks', 'studies', 'launch', 'setup.py']
+    out = subprocess.run([sys.executable, '-m', 'flake8', *paths], cwd=REPO,
+                         capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -2,7 +2,7 @@
 """Does GPI-Net's inlier probability make a better-calibrated success confidence than
 geometry alone? A short measurement for the verification work (core/verification.py).
 
-    python benchmarks/calibration_gpinet.py --weights weights/gpinet_outdoor.pt \
+    python -m studies.gpinet_confidence.calibration_gpinet --weights weights/gpinet_outdoor.pt \
         [--cache cache/outdoor/hard] [--max-samples 192] [--no-real]
 
 For every pair (synthetic hard split + the bundled real pairs made hard, see
@@ -21,16 +21,14 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from gpinet_ros.core.config import profile_config  # noqa: E402
-from gpinet_ros.core.model.weights import load_weights  # noqa: E402
-from gpinet_ros.core.pipeline import estimate_pose  # noqa: E402
-from gpinet_ros.core.profiles import success_thresholds  # noqa: E402
-from gpinet_ros.evaluation.metrics import calibration_scores, pair_metrics  # noqa: E402
-from gpinet_ros.learning.data import CorrespondenceDataset  # noqa: E402
-from gpinet_ros.learning.evaluate_hard import _correspondences, real_pairs  # noqa: E402
-from gpinet_ros.learning.validation import nsm_config  # noqa: E402
+from gpinet_ros.core.config import profile_config
+from gpinet_ros.core.model.weights import load_weights
+from gpinet_ros.core.pipeline import estimate_pose
+from gpinet_ros.core.profiles import success_thresholds
+from gpinet_ros.evaluation.metrics import calibration_scores, pair_metrics
+from gpinet_ros.learning.data import CorrespondenceDataset
+from gpinet_ros.learning.evaluate_hard import _correspondences, real_pairs
+from gpinet_ros.learning.validation import nsm_config
 
 
 def features(model, corr, labels, T_gt, nsm, re_max, te_max):

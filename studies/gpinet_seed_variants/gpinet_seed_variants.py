@@ -3,11 +3,13 @@
 
     gpinet-make-data --profile outdoor --out cache/outdoor/hard_tune --num-pairs 192 \
         --split hard --seed 1                                   # a tuning split (other seed)
-    python benchmarks/gpinet_seed_variants.py --weights weights/gpinet_outdoor.pt \
-        --cache cache/outdoor/hard_tune --all-variants          # choose here
-    python benchmarks/gpinet_seed_variants.py --weights weights/gpinet_outdoor.pt \
-        --variant net/compatibility --variant blend/compatibility   # then judge the chosen
-                                                # on the fixed hard split and the real sets
+    python -m studies.gpinet_seed_variants.gpinet_seed_variants \
+        --weights weights/gpinet_outdoor.pt --cache cache/outdoor/hard_tune \
+        --all-variants                                           # choose here
+    python -m studies.gpinet_seed_variants.gpinet_seed_variants \
+        --weights weights/gpinet_outdoor.pt --variant net/compatibility \
+        --variant blend/compatibility           # then judge the chosen on the fixed hard
+                                                # split and the real sets
 
 GPI-Net (paper, shipped) seeds the NSM with its inlier probabilities and grows each seed's
 consensus set in its learned feature space. The variants swap either part for the network-free
@@ -20,10 +22,7 @@ correspondences and pipeline as learning.evaluate_hard (NMS seeds, two-stage NSM
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 import sys
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 SEEDS = ('net', 'spectral', 'blend', 'union')
 SETS = ('features', 'compatibility')

@@ -1,6 +1,6 @@
 """Outdoor front-end settings on the KITTI clip: true inliers, success and cost per setting.
 
-    python benchmarks/voxel_sweep.py [--set NAME=VALUE[,NAME=VALUE...]] ...
+    python -m studies.outdoor_voxel.voxel_sweep [--set NAME=VALUE[,NAME=VALUE...]] ...
 
 Each setting (default: the outdoor profile and a few voxel sizes) registers every pair of the
 clip 1 to 4 scans apart (5 + 4 + 3 + 2 pairs; the car moves about 0.7 m per scan). "inliers" =
@@ -14,13 +14,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 import sys
 
 import numpy as np
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 DEFAULT_SETTINGS = ('', 'preprocess.voxel_size=0.3,features.fpfh_radius=1.5',
                     'preprocess.voxel_size=0.4,features.fpfh_radius=2.0')
