@@ -1,57 +1,49 @@
 """Launch register_node with a params file and remappable topics (real ROS 2 installs).
 
     ros2 launch gpinet_ros register.launch.py                                  # indoor pairs
-    ros2 launch gpinet_ros register.launch.py config:=odometry points:=/velodyne_points
+    ros2 launch gpinet_ros register.launch.py config:=odometry points:=/velodyne_points rviz:=true
     ros2 launch gpinet_ros register.launch.py config:=odometry namespace:=car1 \\
         node_name:=lidar_odom points:=/car1/velodyne_points
     ros2 launch gpinet_ros register.launch.py params_file:=/path/to/my.yaml
+    ros2 launch gpinet_ros register.launch.py --show-args
 
-The shipped params files are keyed `/**`, so they apply under any node name and namespace.
-`fastdds_profile` (default: $FASTRTPS_DEFAULT_PROFILES_FILE, else the shipped
-config/fastdds_large_messages.xml) is exported to every process this launch starts after it;
-include your LiDAR driver here too, or give it the same variable. launch_ros is not on PyPI:
-tests and the demo start the executable directly instead.
+The arguments and their resolution live in gpinet_ros/ros/launch_args.py (plain Python, tested
+without launch_ros): an unknown `config` or a missing params file stops here with one line. The
+shipped params files are keyed `/**`, so they apply under any node name and namespace. The Fast
+DDS profile is exported to every process this launch starts after it; include your LiDAR driver
+here too, or give it the same variable. rviz:=true opens config/gpinet.rviz in the node's
+namespace with the same remappings.
 """
-
-from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
-from launch.substitutions import (EnvironmentVariable, LaunchConfiguration,
-                                  PathJoinSubstitution, PythonExpression)
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-TOPICS = ('source_points', 'target_points', 'points', 'transform', 'correspondences',
-          'aligned_points', 'odometry')
+from gpinet_ros.ros.launch_args import ARGUMENTS, PROFILE_VAR, resolve, TOPICS
+
+
+def _actions(context):
+    values = {a.name: LaunchConfiguration(a.name).perform(context) for a in ARGUMENTS}
+    # a ValueError here ends the launch: "Caught exception in launch ...: <one line>"
+    r = resolve(values, f'{get_package_share_directory("gpinet_ros")}/config')
+    remaps = [(t, values[t]) for t in TOPICS]
+    actions = [
+        SetEnvironmentVariable(PROFILE_VAR, r.fastdds_profile),
+        Node(package='gpinet_ros', executable='register_node', name=values['node_name'],
+             namespace=values['namespace'], output='screen', emulate_tty=True,
+             parameters=[r.params_file], remappings=remaps,
+             arguments=['--ros-args', '--log-level', r.log_level]),
+    ]
+    if r.rviz:
+        actions.append(Node(package='rviz2', executable='rviz2', name='rviz2',
+                            namespace=values['namespace'], output='screen',
+                            arguments=list(r.rviz_arguments), remappings=remaps))
+    return actions
 
 
 def generate_launch_description() -> LaunchDescription:
-    config_dir = Path(get_package_share_directory('gpinet_ros')) / 'config'
-    default_params = PathJoinSubstitution([str(config_dir), PythonExpression(
-        ["'", LaunchConfiguration('config'), "' + '.yaml'"])])
-    args = [
-        DeclareLaunchArgument('config', default_value='indoor',
-                              description='indoor | outdoor | odometry (config/<name>.yaml)'),
-        DeclareLaunchArgument('params_file', default_value=default_params,
-                              description='ROS params file; overrides `config`'),
-        DeclareLaunchArgument('namespace', default_value=''),
-        DeclareLaunchArgument('node_name', default_value='gpinet_register'),
-        DeclareLaunchArgument('log_level', default_value='info'),
-        DeclareLaunchArgument('fastdds_profile', default_value=EnvironmentVariable(
-            'FASTRTPS_DEFAULT_PROFILES_FILE',
-            default_value=str(config_dir / 'fastdds_large_messages.xml')),
-            description="Fast DDS profiles file for the processes started here ('' = none)"),
-    ]
-    args += [DeclareLaunchArgument(t, default_value=t, description=f'remap of {t}')
-             for t in TOPICS]
-    node = Node(
-        package='gpinet_ros', executable='register_node', name=LaunchConfiguration('node_name'),
-        namespace=LaunchConfiguration('namespace'), output='screen', emulate_tty=True,
-        parameters=[LaunchConfiguration('params_file')],
-        remappings=[(t, LaunchConfiguration(t)) for t in TOPICS],
-        arguments=['--ros-args', '--log-level', LaunchConfiguration('log_level')],
-    )
-    transport = SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE',
-                                       LaunchConfiguration('fastdds_profile'))
-    return LaunchDescription(args + [transport, node])
+    return LaunchDescription(
+        [DeclareLaunchArgument(a.name, default_value=a.default, description=a.description)
+         for a in ARGUMENTS] + [OpaqueFunction(function=_actions)])

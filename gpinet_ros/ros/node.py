@@ -49,15 +49,17 @@ from gpinet_ros.core.geometry import invert
 from gpinet_ros.ros.conversions import (cloud_point_times, cloud_to_xyz, matrix_to_odometry,
                                         matrix_to_transform, stamp_to_ns, xyz_to_cloud)
 from gpinet_ros.ros.frames import BaseFromSensor
+from gpinet_ros.ros.graph import foreign_types, foreign_types_text
 from gpinet_ros.ros.handoff import GapDetector, LatestSlot, StampPairer
 from gpinet_ros.ros.markers import correspondence_markers, rejected_markers
+from gpinet_ros.ros.node_config import NODE_NAME, Topics
 from gpinet_ros.ros.outputs import (diagnostics_array, fill_twist, odometry_values,
                                     transform_covariance)
-from gpinet_ros.ros.params import (apply_updates, cli_overrides, declare_config, params_files,
+from gpinet_ros.ros.params import (apply_updates, cli_overrides, declare_config,
+                                   missing_params_file, params_files, unchanged_read_only,
                                    unmatched_params_files)
 from gpinet_ros.ros.transport import apply_transport_profile
 
-NODE_NAME = 'gpinet_register'       # the default; remapping (-r __node:=...) renames it
 # OpenMP (small_gicp, Open3D, torch) threads that sleep when idle instead of spinning: on a
 # shared machine spinning threads stall the KD-tree searches of every scan (3x on 2 busy
 # cores). Read when the runtime loads, i.e. before the core is imported in GPINetNode().
@@ -120,6 +122,8 @@ class GPINetNode(Node):
         self.add_post_set_parameters_callback(self._apply_params)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(self._cfg.diagnostics_period, self._publish_diagnostics)
+        self._foreign: dict[str, tuple[str, ...]] = {}  # input topic -> other types on it
+        self.create_timer(1.0, self._check_input_types)
         self.context.on_shutdown(self._stop.set)    # an external shutdown: the worker goes quiet
         self._worker = threading.Thread(target=self._work, name='gpinet_worker', daemon=True)
         self._worker.start()
@@ -166,16 +170,18 @@ class GPINetNode(Node):
         if cfg.mode == 'pair':
             self._pairer = StampPairer(int(cfg.sync.slop * 1e9), cfg.sync.buffer_size,
                                        cfg.sync.latch_target)
-            self._transform_pub = self.create_publisher(TransformStamped, 'transform', 10)
-            self._marker_pub = self.create_publisher(MarkerArray, 'correspondences', 10)
+            self._transform_pub = self.create_publisher(TransformStamped, Topics.TRANSFORM, 10)
+            self._marker_pub = self.create_publisher(MarkerArray, Topics.CORRESPONDENCES, 10)
             self._advertise_aligned(cfg.publish_aligned)
-            self.create_subscription(PointCloud2, 'source_points',
-                                     lambda m: self._on_pair_input(StampPairer.SOURCE, m), qos)
-            self.create_subscription(PointCloud2, 'target_points',
-                                     lambda m: self._on_pair_input(StampPairer.TARGET, m), qos)
+            self._inputs = [
+                self.create_subscription(PointCloud2, Topics.SOURCE, lambda m: self._on_pair_input(
+                    StampPairer.SOURCE, m), qos),
+                self.create_subscription(PointCloud2, Topics.TARGET, lambda m: self._on_pair_input(
+                    StampPairer.TARGET, m), qos)]
         else:
-            self._odom_pub = self.create_publisher(Odometry, 'odometry', 10)
-            self.create_subscription(PointCloud2, 'points', self._on_scan, qos)
+            self._odom_pub = self.create_publisher(Odometry, Topics.ODOMETRY, 10)
+            self._inputs = [self.create_subscription(PointCloud2, Topics.POINTS, self._on_scan,
+                                                     qos)]
             if cfg.publish_tf:
                 self._tf_pub = self._make_tf_publisher()
 
@@ -196,7 +202,7 @@ class GPINetNode(Node):
         """aligned_points exists only while publish_aligned is true (pair mode)."""
         with self._aligned_lock:
             if wanted and self._aligned_pub is None:
-                self._aligned_pub = self.create_publisher(PointCloud2, 'aligned_points', 5)
+                self._aligned_pub = self.create_publisher(PointCloud2, Topics.ALIGNED, 5)
             elif not wanted and self._aligned_pub is not None:
                 self.destroy_publisher(self._aligned_pub)
                 self._aligned_pub = None
@@ -258,6 +264,23 @@ class GPINetNode(Node):
         self._notes['last_missed_input'] = text
         self.get_logger().warning(text, throttle_duration_sec=5.0)
 
+    def _check_input_types(self) -> None:
+        """Warn once (and say on /diagnostics) while an input topic carries another type."""
+        cloud = 'sensor_msgs/msg/PointCloud2'
+        expected = {sub.topic_name: cloud for sub in self._inputs}
+        found = foreign_types(self.get_topic_names_and_types(), expected)
+        if found == self._foreign:
+            return
+        self._foreign = found
+        text = foreign_types_text(found, expected)
+        with self._lock:
+            if text:
+                self._notes['input_type'] = text
+            else:
+                self._notes.pop('input_type', None)
+        if text:
+            self.get_logger().warning(text)
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self._lock:
             self._generation += 1
@@ -272,6 +295,19 @@ class GPINetNode(Node):
                             else 'pair buffers and latched target cleared')
         self.get_logger().info(f'reset: {response.message}')
         return response
+
+    def set_parameters_atomically(self, parameter_list: list) -> SetParametersResult:
+        """As rclpy's, but a read-only parameter set to its current value is a quiet success
+        (`ros2 param load` of the shipped file), so rclpy's read-only refusal only meets real
+        changes. The parameter services and ``set_parameters`` come through here."""
+        same = unchanged_read_only(self, parameter_list)
+        rest = [p for p in parameter_list if not any(p is q for q in same)]
+        if not rest:
+            return SetParametersResult(successful=True)
+        return super().set_parameters_atomically(rest)
+
+    def set_parameters(self, parameter_list: list) -> list:
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
     def _validate_params(self, params: list) -> SetParametersResult:
         try:
@@ -415,12 +451,13 @@ class GPINetNode(Node):
         cfg = self._cfg
         child = cfg.base_frame or msg.header.frame_id
         T_bs, note = self._base.get(cfg.base_frame, msg.header.frame_id, cfg.sensor_to_base)
-        if note:
+        if note:                                        # once per frames setting
             self._notes['frames'] = note
-            self.get_logger().warning(note)
+            log = self.get_logger()
+            (log.warning if self._base.assumed else log.info)(note)
         if T_bs is None:
             self._report('warn', f'odometry not published: no transform {child} <- '
-                         f'{msg.header.frame_id} on /tf yet (or set sensor_to_base)')
+                         f'{msg.header.frame_id} on TF yet (or set sensor_to_base)')
             return
         T_sb = invert(T_bs)
         pose = T_bs @ step.pose @ T_sb                  # the base's motion, as KISS-ICP does
@@ -532,6 +569,9 @@ class GPINetNode(Node):
             values.update(self._notes)
             last = dict(self._last)
         level, message = last.pop('level'), last.pop('message')
+        if values.get('input_type'):
+            message = values['input_type'] if message == 'waiting for input' else message
+            level = 'warn' if level == 'ok' else level
         if self._fallback:
             level = 'warn' if level == 'ok' else level
             message = f'{message} [{self._fallback}]'
@@ -579,6 +619,11 @@ def main(args: list[str] | None = None) -> int:
     publishing; ours only asks the spin loop to stop, and the worker is stopped and joined
     (``destroy_node``) before the context goes away.
     """
+    argv = sys.argv if args is None else args
+    missing = missing_params_file(argv)
+    if missing is not None:                         # rcl would say it in two lines, with C paths
+        print(f'{NODE_NAME}: --params-file {missing}: no such readable file', file=sys.stderr)
+        return 1
     transport = apply_transport_profile()           # before rclpy.init creates the participant
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -589,7 +634,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = GPINetNode(argv=sys.argv if args is None else args)
+        node = GPINetNode(argv=argv)
         node.get_logger().info(transport)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

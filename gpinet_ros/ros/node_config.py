@@ -15,6 +15,28 @@ import numpy as np
 from gpinet_ros.core.config import _param, check_fields
 
 MODES = ('pair', 'odometry')
+NODE_NAME = 'gpinet_register'       # the default; remapping (-r __node:=...) renames it
+
+
+class Topics:
+    """The node's relative, remappable topic names; node, launch file and RViz config use these."""
+
+    SOURCE, TARGET, POINTS = 'source_points', 'target_points', 'points'        # inputs
+    TRANSFORM, CORRESPONDENCES, ALIGNED = 'transform', 'correspondences', 'aligned_points'
+    ODOMETRY = 'odometry'
+
+
+# What each topic carries, and in which mode it exists (inputs first).
+TOPIC_TYPES = {
+    Topics.SOURCE: ('sensor_msgs/msg/PointCloud2', 'pair'),
+    Topics.TARGET: ('sensor_msgs/msg/PointCloud2', 'pair'),
+    Topics.POINTS: ('sensor_msgs/msg/PointCloud2', 'odometry'),
+    Topics.TRANSFORM: ('geometry_msgs/msg/TransformStamped', 'pair'),
+    Topics.CORRESPONDENCES: ('visualization_msgs/msg/MarkerArray', 'pair'),
+    Topics.ALIGNED: ('sensor_msgs/msg/PointCloud2', 'pair'),
+    Topics.ODOMETRY: ('nav_msgs/msg/Odometry', 'odometry'),
+}
+INPUT_TOPICS = (Topics.SOURCE, Topics.TARGET, Topics.POINTS)
 
 
 @dataclass(frozen=True)
@@ -57,7 +79,8 @@ class NodeConfig:
     base_frame: str = _param('', "odometry child frame, e.g. base_link; '' = the cloud's frame")
     sensor_to_base: str = _param(
         '', "pose of the cloud frame in base_frame, 'x y z roll pitch yaw' (m, rad) or "
-            "'x y z qx qy qz qw'; '' = look it up on /tf (tf2_ros), else identity")
+            "'x y z qx qy qz qw'; '' = look it up on TF (tf2_ros; without it /tf_static "
+            "read directly, needs tf2_msgs), else identity")
     publish_tf: bool = _param(False, 'odometry mode: broadcast odom -> child frame on /tf '
                                      '(needs tf2_msgs); off by default so that a sensor frame '
                                      'never gets a second parent')

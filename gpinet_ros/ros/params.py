@@ -11,6 +11,7 @@ whose text becomes the rejection reason.
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 import re
 from typing import Any, Callable, Iterable, Sequence
@@ -161,6 +162,31 @@ def apply_updates(core: GPINetConfig, node_cfg: NodeConfig, params: Iterable[Par
     new_core = with_overrides(core, core_changes).validate() if core_changes else core
     new_node = with_overrides(node_cfg, node_changes).validate() if node_changes else node_cfg
     return new_core, new_node
+
+
+def unchanged_read_only(node: Node, params: Iterable[Parameter]) -> list[Parameter]:
+    """The read-only parameters among ``params`` that would keep their current value.
+
+    `ros2 param load` of the file the node started with sets every parameter again; rclpy
+    refuses any set of a read-only one, so the node lets these through as a successful no-op
+    (an INTEGER for a double counts as its float, as ``int_to_double`` casts it).
+    """
+    out = []
+    for p in params:
+        if not node.has_parameter(p.name) or not node.describe_parameter(p.name).read_only:
+            continue
+        current = node.get_parameter(p.name)
+        same_type = p.type_ == current.type_ or (
+            current.type_ == Parameter.Type.DOUBLE and p.type_ == Parameter.Type.INTEGER)
+        if same_type and p.value == current.value:
+            out.append(p)
+    return out
+
+
+def missing_params_file(argv: Sequence[str]) -> str | None:
+    """The first ``--params-file`` of the command line that is not a readable file."""
+    return next((path for path in params_files(argv)
+                 if not (Path(path).is_file() and os.access(path, os.R_OK))), None)
 
 
 def params_files(argv: Sequence[str]) -> list[str]:
