@@ -235,6 +235,48 @@ def test_base_from_sensor_sources():
     try:
         import tf2_ros  # noqa: F401
     except ImportError:
-        T, note = base.get('base_link', 'velodyne', '')
-        assert np.allclose(T, np.eye(4)) and 'tf2_ros is not installed' in note
-        assert base.get('base_link', 'velodyne', '') == (T, '')              # said once
+        try:
+            import tf2_msgs  # noqa: F401
+        except ImportError:
+            T, note = base.get('base_link', 'velodyne', '')
+            assert np.allclose(T, np.eye(4)) and base.assumed
+            assert 'neither tf2_ros nor tf2_msgs is installed' in note
+            assert base.get('base_link', 'velodyne', '') == (T, '')          # said once
+
+
+def _tf(parent, child, pose):
+    from geometry_msgs.msg import TransformStamped
+
+    from gpinet_ros.ros.conversions import matrix_to_transform
+    from gpinet_ros.ros.node_config import pose_matrix
+
+    msg = matrix_to_transform(pose_matrix(pose), TransformStamped().header.stamp, parent, child)
+    assert isinstance(msg, TransformStamped)
+    return msg
+
+
+def test_static_transforms_chain_the_tree():
+    """/tf_static read without tf2_ros: lookups through common ancestors, both directions."""
+    from gpinet_ros.core.geometry import invert
+    from gpinet_ros.ros.frames import StaticTransforms
+    from gpinet_ros.ros.node_config import pose_matrix
+
+    poses = {'lidar': '1.2 0 1.7 0 0.05 0.3', 'imu': '0.1 0.2 0.3 0.1 0 0',
+             'cam': '0.5 0 1 0 0 1.5'}
+    tree = StaticTransforms()
+    tree.add([_tf('base_link', 'lidar', poses['lidar']), _tf('lidar', 'imu', poses['imu'])])
+    tree.add([_tf('/base_link', 'cam', poses['cam'])])      # a leading slash is the same frame
+    T = {k: pose_matrix(v) for k, v in poses.items()}
+    np.testing.assert_allclose(tree.lookup('base_link', 'lidar'), T['lidar'], atol=1e-9)
+    np.testing.assert_allclose(tree.lookup('base_link', 'imu'), T['lidar'] @ T['imu'],
+                               atol=1e-9)
+    np.testing.assert_allclose(tree.lookup('imu', 'base_link'), invert(T['lidar'] @ T['imu']),
+                               atol=1e-9)
+    np.testing.assert_allclose(tree.lookup('cam', 'imu'),
+                               invert(T['cam']) @ T['lidar'] @ T['imu'], atol=1e-9)
+    np.testing.assert_allclose(tree.lookup('lidar', 'lidar'), np.eye(4))
+    assert tree.lookup('base_link', 'radar') is None and tree.lookup('map', 'lidar') is None
+    tree.add([_tf('base_link', 'lidar', '0 0 2 0 0 0')])        # re-latched: replaces
+    np.testing.assert_allclose(tree.lookup('base_link', 'lidar'), pose_matrix('0 0 2 0 0 0'))
+    tree.add([_tf('imu', 'base_link', '0 0 0 0 0 0')])          # a cycle ends the walk
+    assert tree.lookup('map', 'imu') is None
