@@ -1,5 +1,7 @@
 """launch/register.launch.py through launch's LaunchService, where launch_ros is importable.
 
+test_launch_args.py covers its argument resolution without launch_ros.
+
 launch_ros is not on PyPI, so this is skipped on the wheel-only setup; on a ROS 2 install
 (`colcon build` + `source install/setup.bash`) it launches the odometry config renamed and
 namespaced, as a user would with `ros2 launch gpinet_ros register.launch.py config:=odometry
@@ -70,3 +72,43 @@ def test_launch_file_starts_a_renamed_namespaced_node(ros_context, tmp_path):
     assert 'transport: Fast DDS profiles from $FASTRTPS_DEFAULT_PROFILES_FILE' in text, text
     assert 'fastdds_large_messages.xml' in text and 'Traceback' not in text
     assert 'stopped: received' in text and 'process has finished cleanly' in text, text
+
+
+def _launch(tmp_path, *args, timeout=120):
+    proc = subprocess.run([sys.executable, '-c', RUN, str(REPO / 'launch' / 'register.launch.py'),
+                           *args], cwd=tmp_path, env=clean_env(), capture_output=True, text=True,
+                          timeout=timeout)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def test_launch_refuses_an_unknown_config_in_one_line(tmp_path):
+    """Issue 27 item 1: `config:=odometri` used to start the node in pair mode, indoor."""
+    code, text = _launch(tmp_path, 'config:=odometri')
+    errors = [x for x in text.splitlines() if 'ERROR' in x or 'odometri' in x]
+    assert code != 0 and len(errors) == 1, text
+    assert 'config:=odometri is unknown' in errors[0] and 'odometry' in errors[0], text
+    assert 'register_node' not in text and 'process started' not in text, text
+
+
+SHOW = '''
+import sys
+from launch.launch_description_sources import get_launch_description_from_python_launch_file
+from launch.substitutions import TextSubstitution
+for arg in get_launch_description_from_python_launch_file(sys.argv[1]).get_launch_arguments():
+    plain = all(isinstance(s, TextSubstitution) for s in arg.default_value)
+    print(arg.name, plain, repr(arg.description))
+'''
+
+
+def test_show_args_defaults_are_plain_and_described(tmp_path):
+    """Issue 27 item 5: what `--show-args` lists, from the launch description itself."""
+    from gpinet_ros.ros.launch_args import ARGUMENTS
+
+    launch_file = str(REPO / 'launch' / 'register.launch.py')
+    proc = subprocess.run([sys.executable, '-c', SHOW, launch_file], cwd=tmp_path,
+                          env=clean_env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    rows = [x.split(' ', 2) for x in proc.stdout.splitlines()]
+    assert [r[0] for r in rows] == [a.name for a in ARGUMENTS], proc.stdout
+    for name, plain, description in rows:
+        assert plain == 'True' and description != repr('no description given'), name
