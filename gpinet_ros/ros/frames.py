@@ -74,6 +74,12 @@ class BaseFromSensor:
         self._listener: Any = None
         self.assumed = False                        # the cached T is identity for lack of TF
 
+    def prepare(self, base: str, sensor_to_base: str) -> None:
+        """Start listening to TF now when it will be needed (base_frame set, sensor_to_base
+        empty), so that the latched /tf_static has arrived by the first scan."""
+        if base and not sensor_to_base.strip():
+            self._listen()
+
     def get(self, base: str, sensor: str, sensor_to_base: str) -> tuple[np.ndarray | None, str]:
         """(T_base_sensor or None while TF has no transform yet, a note to log once or '')."""
         key = (base, sensor, sensor_to_base)
@@ -88,36 +94,43 @@ class BaseFromSensor:
         self._key, self._T = key, T
         return T, note
 
-    def _lookup(self, base: str, sensor: str) -> tuple[np.ndarray | None, str]:
+    def _listen(self) -> None:
+        """Subscribe once: tf2_ros's listener, else our /tf_static reader (needs tf2_msgs)."""
+        if self._buffer is not None:
+            return
         try:
             import tf2_ros                          # a ROS install: /tf and /tf_static
         except ImportError:
-            return self._lookup_static(base, sensor)
-        if self._buffer is None:
+            pass
+        else:
             self._buffer = tf2_ros.Buffer()
             self._listener = tf2_ros.TransformListener(self._buffer, self._node)
+            return
+        try:
+            from tf2_msgs.msg import TFMessage      # a message package; not on PyPI either
+        except ImportError:
+            return
+        self._buffer = StaticTransforms()
+        self._listener = self._node.create_subscription(
+            TFMessage, '/tf_static', lambda m: self._buffer.add(m.transforms), TF_STATIC_QOS)
+
+    def _lookup(self, base: str, sensor: str) -> tuple[np.ndarray | None, str]:
+        self._listen()
+        if self._buffer is None:
+            self.assumed = True
+            return np.eye(4), (f'base_frame {base!r}: sensor_to_base is empty and neither '
+                               'tf2_ros nor tf2_msgs is installed, so /tf_static cannot be read '
+                               f'and {sensor!r} is taken to be at the base origin (identity); '
+                               'set sensor_to_base')
+        if isinstance(self._buffer, StaticTransforms):
+            T = self._buffer.lookup(base, sensor)
+            return (None, '') if T is None else (T, (
+                f'base_frame {base!r}: {sensor!r} -> {base!r} from /tf_static (read directly, '
+                'tf2_ros is not installed)'))
+        import tf2_ros
+
         try:
             msg = self._buffer.lookup_transform(base, sensor, Time())
         except tf2_ros.TransformException:
             return None, ''
         return transform_to_matrix(msg), ''
-
-    def _lookup_static(self, base: str, sensor: str) -> tuple[np.ndarray | None, str]:
-        if self._buffer is None:
-            try:
-                from tf2_msgs.msg import TFMessage  # a message package; not on PyPI either
-            except ImportError:
-                self.assumed = True
-                return np.eye(4), (f'base_frame {base!r}: sensor_to_base is empty and neither '
-                                   'tf2_ros nor tf2_msgs is installed, so /tf_static cannot be '
-                                   f'read and {sensor!r} is taken to be at the base origin '
-                                   '(identity); set sensor_to_base')
-            self._buffer = StaticTransforms()
-            self._listener = self._node.create_subscription(
-                TFMessage, '/tf_static', lambda m: self._buffer.add(m.transforms),
-                TF_STATIC_QOS)
-        T = self._buffer.lookup(base, sensor)
-        if T is None:
-            return None, ''
-        return T, (f'base_frame {base!r}: {sensor!r} -> {base!r} from /tf_static (read '
-                   'directly, tf2_ros is not installed)')

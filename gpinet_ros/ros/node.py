@@ -114,6 +114,7 @@ class GPINetNode(Node):
         self._odom_last_stamp = -1
         self._gaps = (GapDetector(), GapDetector())     # per input: source (or points), target
         self._base = BaseFromSensor(self)               # T_base_sensor, when base_frame is set
+        self._base.prepare(self._cfg.base_frame, self._cfg.sensor_to_base)
         self._param_log: list[str] = []                 # one summary line per batch of sets
         self._param_log_timer = self.create_timer(0.2, self._log_param_updates)
         self._param_log_timer.cancel()
@@ -328,8 +329,10 @@ class GPINetNode(Node):
             self._wanted_core = core                # the worker rebuilds between jobs
         if cfg.mode == 'pair':
             self._advertise_aligned(cfg.publish_aligned)
-        elif cfg.publish_tf and self._tf_pub is None:
-            self._tf_pub = self._make_tf_publisher()
+        else:
+            self._base.prepare(cfg.base_frame, cfg.sensor_to_base)
+            if cfg.publish_tf and self._tf_pub is None:
+                self._tf_pub = self._make_tf_publisher()
         # `ros2 param load` sets parameters one by one: log them together, once
         self._param_log.extend(f'{p.name}={p.value!r}' for p in params)
         if self._param_log_timer.is_canceled():

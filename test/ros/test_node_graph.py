@@ -7,6 +7,8 @@ Item 2: without tf2_ros, base_frame's transform is read from /tf_static directly
 tf2_msgs message package, absent from the PyPI wheels: skipped there, and the node says so).
 """
 
+import time
+
 import numpy as np
 import pytest
 
@@ -149,8 +151,9 @@ def test_without_tf2_msgs_the_node_says_why_it_assumes_identity(odom_node, kitti
 
 
 def test_tf_static_is_read_without_tf2_ros(odom_node, kitti_scans):
-    """Item 2: base_link -> velodyne on /tf_static (latched, published before the node looks)
-    gives odometry of base_link, T_bs * T_sensor * T_bs^-1, not the sensor's motion."""
+    """Item 2: base_link -> velodyne on /tf_static (latched: published before the node
+    subscribes, as base_frame is set) gives odometry of base_link, T_bs * T_sensor * T_bs^-1,
+    not the sensor's motion."""
     from rclpy.parameter import Parameter
     from std_srvs.srv import Trigger
 
@@ -177,16 +180,28 @@ def test_tf_static_is_read_without_tf2_ros(odom_node, kitti_scans):
     assert all(r.successful for r in _set(odom_node, [
         Parameter('base_frame', value='base_link'), Parameter('sensor_to_base', value='')]))
     odom_node.call(odom_node.node.create_client(Trigger, f'/{NAME}/reset'), Trigger.Request())
+    odom_node.spin_until(static.get_subscription_count, RESULT_TIMEOUT, "the node's reader")
 
-    def odom_at(xyz, ns):
+    def odom_at(xyz, ns, timeout=RESULT_TIMEOUT):
         odom_node.points.publish(xyz_to_cloud(xyz, 'velodyne', ns_to_stamp(ns)))
-        return odom_node.spin_until(lambda: next((m for m in odom_node.odom if stamp_to_ns(
-            m.header.stamp) == ns), None), RESULT_TIMEOUT, f'odometry at {ns}')
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            odom_node.spin_for(0.1)
+            got = next((m for m in odom_node.odom if stamp_to_ns(m.header.stamp) == ns), None)
+            if got is not None:
+                return got
+        return None
 
-    first = odom_at(scans[0], 2 * 10**18)
-    second = odom_at(scans[1], 2 * 10**18 + 10**8)
+    # matched is not delivered yet: a scan before the transform gets no odometry (the node
+    # says so on /diagnostics); the same scan again is a zero motion for the tracker
+    ns = 2 * 10**18
+    first = next((m for m in (odom_at(scans[0], ns + k * 10**7, 5.0) for k in range(10)) if m),
+                 None)
+    assert first is not None, 'no odometry within 10 scans of the transform on /tf_static'
+    second = odom_at(scans[1], stamp_to_ns(first.header.stamp) + 10**8)
+    assert second is not None, 'no odometry for the second scan'
     assert (second.header.frame_id, second.child_frame_id) == ('odom', 'base_link')
-    assert np.allclose(transform_to_matrix(first.pose.pose), np.eye(4))
+    assert np.allclose(transform_to_matrix(first.pose.pose), np.eye(4), atol=1e-3)
     expected = T_bs @ ref['1_to_0'] @ invert(T_bs)
     re, te = pose_errors(transform_to_matrix(second.pose.pose), expected)
     assert re < 0.5 and te < 0.15, (re, te)
