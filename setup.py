@@ -16,7 +16,7 @@ setup(
         ('share/' + package_name + '/weights', glob('weights/*.pt') + glob('weights/*.md')),
         ('share/' + package_name + '/data', glob('data/*.json') + glob('data/*.md')),
         ('share/' + package_name + '/data/kitti_clip', glob('data/kitti_clip/*.json')
-         + glob('data/kitti_clip/LICENSE*')),
+         + glob('data/kitti_clip/*.txt') + glob('data/kitti_clip/LICENSE*')),
         ('share/' + package_name + '/data/kitti_clip/velodyne',
          glob('data/kitti_clip/velodyne/*')),
         ('share/' + package_name + '/data/3dmatch_redkitchen', glob('data/3dmatch_redkitchen/*')),
@@ -32,8 +32,10 @@ setup(
         'eval': ['kiss-matcher>=1.0', 'tqdm', 'matplotlib'],   # gpinet-eval and its peers
         'train': ['tqdm'],                                      # gpinet-train, gpinet-make-data
         'bag': ['rosbags>=0.10'],                               # gpinet-player on rosbag2 files
+        # gpinet-odometry (bags, folders, KITTI; plots; evo's metrics), gpinet-register --plot
+        'offline': ['evo>=1.38', 'matplotlib', 'rosbags>=0.10', 'tqdm'],
         'test': ['pytest', 'flake8', 'psutil', 'kiss-icp>=1.0', 'rosbags>=0.10', 'tqdm',
-                 'kiss-matcher>=1.0', 'matplotlib'],
+                 'kiss-matcher>=1.0', 'matplotlib', 'evo>=1.38'],
     },
     python_requires='>=3.10',
     zip_safe=True,
@@ -47,6 +49,7 @@ setup(
             'gpinet-player = gpinet_ros.ros.player:main',
             'gpinet-demo = gpinet_ros.demo:main',
             'gpinet-register = gpinet_ros.core.cli:main',
+            'gpinet-odometry = gpinet_ros.offline.run:main',
             'gpinet-eval = gpinet_ros.evaluation.evaluate:main',
             'gpinet-train = gpinet_ros.learning.train:main',
             'gpinet-make-data = gpinet_ros.learning.data:main',

@@ -34,6 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help='also return the K best distinct verified hypotheses '
                         '(effort.top_k; JSON "alternatives")')
     p.add_argument('--json', action='store_true', help='print one JSON object')
+    p.add_argument('--plot', metavar='PNG',
+                   help='write a figure: top and side view before and after, correspondences, '
+                        'confidence or the reason of a refusal (needs matplotlib)')
+    p.add_argument('--save-aligned', metavar='PATH',
+                   help='write SRC moved by the estimate (.ply .pcd .bin .npy), also when '
+                        'the registration was refused')
     return p
 
 
@@ -55,6 +61,7 @@ def _register(args: argparse.Namespace) -> int:
     if args.top_k is not None:
         overrides['effort.top_k'] = args.top_k
     config = load_config(args.profile, overrides)
+    _check_outputs(args)
     src, tgt = read_points(args.src), read_points(args.tgt)
     T_gt = _read_matrix(args.gt) if args.gt else None
     result = Registrator(config).register(src, tgt)
@@ -82,6 +89,13 @@ def _register(args: argparse.Namespace) -> int:
     if T_gt is not None:
         re, te = result.errors(T_gt)
         report.update(rotation_error_deg=re, translation_error_m=te)
+    if args.save_aligned:
+        from .geometry import transform_points
+        from .io import write_points
+
+        write_points(args.save_aligned, transform_points(result.transform, src))
+    if args.plot:
+        _plot(args.plot, src, tgt, result)
     if args.json:
         print(json.dumps(report))
     else:
@@ -115,18 +129,52 @@ def _read_matrix(path: str) -> np.ndarray:
     return T
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse an output path that cannot be written before the registration runs."""
+    from pathlib import Path
+
+    from .io import SUFFIXES
+
+    for option, path, suffixes in (('--plot', args.plot, ('.png',)),
+                                   ('--save-aligned', args.save_aligned, SUFFIXES)):
+        if not path:
+            continue
+        if Path(path).suffix.lower() not in suffixes:
+            raise ValueError(f'{option} {path}: expected a {" / ".join(suffixes)} file')
+        if not Path(path).absolute().parent.is_dir():
+            raise ValueError(f'{option} {path}: folder {Path(path).parent} does not exist')
+
+
+def _plot(path: str, src: np.ndarray, tgt: np.ndarray, result) -> None:
+    try:
+        from gpinet_ros.offline.plots import pair_figure    # deferred: matplotlib is an extra
+    except ImportError as exc:
+        raise ValueError(f'--plot needs matplotlib (pip install matplotlib): {exc}') from None
+    verdict = (f'accepted, confidence {result.confidence_score:.3f}' if result.success else
+               f'refused (confidence {result.confidence_score:.3f}): {result.message}')
+    title = (f'{PROG}: {result.num_inliers} / {result.num_correspondences} inliers, '
+             f'{verdict}')
+    pair_figure(path, src, tgt, result.transform, result.correspondences, result.inlier_mask,
+                result.success, title)
+
+
 def _print_human(report: dict) -> None:
     np.set_printoptions(precision=6, suppress=True)
     print(f'method      {report["method"]}   success {report["success"]}  ({report["message"]})')
     print(f'inliers     {report["num_inliers"]} / {report["num_correspondences"]} '
           f'(ratio {report["inlier_ratio"]:.3f}, hypothesis agreement {report["agreement"]:.2f})')
     v = report['verification']
-    if v:
+    attempts = f'score gap {report["score_gap"]:.2f}; attempts {",".join(report["attempts"])}'
+    if v and 'overlap_src' in v:
         print(f'confidence  {report["confidence"]:.3f}  (overlap {v["overlap_src"]:.2f} / '
               f'{v["overlap_tgt"]:.2f}, rmse {v["rmse"]:.3f} m, normals '
               f'{v["normal_agreement"]:.2f}, free-space violation '
-              f'{v["free_space_violation"]:.3f}; score gap {report["score_gap"]:.2f}; '
-              f'attempts {",".join(report["attempts"])})')
+              f'{v["free_space_violation"]:.3f}; {attempts})')
+    elif v:         # refused before the dense clouds were measured (pre-filter, bad pose)
+        print(f'confidence  {report["confidence"]:.3f}  (not measured: {v["reason"]}; '
+              f'{attempts})')
+    else:
+        print(f'confidence  none  (no pose was estimated; {attempts})')
     for i, alt in enumerate(report.get('alternatives', [])):
         print(f'alternative {i}: confidence {alt["confidence"]:.3f}, '
               f'{alt["num_inliers"]} inliers')

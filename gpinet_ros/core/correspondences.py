@@ -39,3 +39,19 @@ def correspondence_xyz(src: CloudFeatures, tgt: CloudFeatures, pairs: np.ndarray
     src_xyz = src.keypoint_xyz[pairs[:, 0]]
     tgt_xyz = tgt.keypoint_xyz[pairs[:, 1]]
     return np.concatenate([src_xyz, tgt_xyz], axis=1).astype(np.float32)
+
+
+# Display colours (RGBA, 0..1) of correspondences under a pose, shared by the RViz markers
+# (ros/markers.py) and the figures (offline/plots.py) so that both read the same: inliers green,
+# outliers red; every correspondence of a rejected result orange.
+INLIER_RGBA = (0.1, 0.9, 0.1, 0.9)
+OUTLIER_RGBA = (0.9, 0.1, 0.1, 0.5)
+REJECTED_RGBA = (1.0, 0.6, 0.0, 0.6)
+
+
+def evenly_spaced(idx: np.ndarray, cap: int) -> np.ndarray:
+    """At most ``cap`` evenly spaced entries of idx (deterministic: a display does not
+    flicker from one result to the next)."""
+    if len(idx) <= cap:
+        return idx
+    return idx[np.linspace(0, len(idx) - 1, cap).round().astype(int)]

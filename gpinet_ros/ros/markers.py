@@ -13,19 +13,14 @@ import numpy as np
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from gpinet_ros.core.correspondences import (evenly_spaced, INLIER_RGBA, OUTLIER_RGBA,
+                                             REJECTED_RGBA)
 from gpinet_ros.core.geometry import transform_points
 
-INLIER_COLOR = ColorRGBA(r=0.1, g=0.9, b=0.1, a=0.9)
-OUTLIER_COLOR = ColorRGBA(r=0.9, g=0.1, b=0.1, a=0.5)
-REJECTED_COLOR = ColorRGBA(r=1.0, g=0.6, b=0.0, a=0.6)
+INLIER_COLOR = ColorRGBA(**dict(zip('rgba', INLIER_RGBA)))
+OUTLIER_COLOR = ColorRGBA(**dict(zip('rgba', OUTLIER_RGBA)))
+REJECTED_COLOR = ColorRGBA(**dict(zip('rgba', REJECTED_RGBA)))
 REJECTED_NS = 'rejected'
-
-
-def _subsample(idx: np.ndarray, cap: int) -> np.ndarray:
-    """At most ``cap`` evenly spaced entries (deterministic, so the display does not flicker)."""
-    if len(idx) <= cap:
-        return idx
-    return idx[np.linspace(0, len(idx) - 1, cap).round().astype(int)]
 
 
 def _line_list(ns: str, color: ColorRGBA, ends: np.ndarray, header: Header,
@@ -56,7 +51,7 @@ def correspondence_markers(corr: np.ndarray, inlier_mask: np.ndarray,
     out = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
     for ns, color, idx in (('inliers', INLIER_COLOR, np.flatnonzero(mask)),
                            ('outliers', OUTLIER_COLOR, np.flatnonzero(~mask))):
-        idx = _subsample(idx, max_lines)
+        idx = evenly_spaced(idx, max_lines)
         if len(idx):
             ends = np.stack([src[idx], corr[idx, 3:]], axis=1)     # (L, 2, 3)
             out.markers.append(_line_list(ns, color, ends, header, line_width))
@@ -77,7 +72,7 @@ def rejected_markers(corr: np.ndarray, T_target_source: np.ndarray, reason: str,
     out = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
     finite = T.shape == (4, 4) and bool(np.isfinite(T).all())
     if len(corr) and finite:
-        idx = _subsample(np.arange(len(corr)), max_lines)
+        idx = evenly_spaced(np.arange(len(corr)), max_lines)
         ends = np.stack([transform_points(T, corr[idx, :3]), corr[idx, 3:]], axis=1)
         out.markers.append(_line_list(REJECTED_NS, REJECTED_COLOR, ends, header, line_width))
     text = Marker(header=header, ns=REJECTED_NS, id=1, type=Marker.TEXT_VIEW_FACING,

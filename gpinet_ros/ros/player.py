@@ -30,19 +30,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 
-from gpinet_ros.core.io import read_points, SUFFIXES
+from gpinet_ros.core.io import read_points
+from gpinet_ros.offline.sources import bag_messages, is_rosbag, scan_files
 from gpinet_ros.ros.conversions import ns_to_stamp, xyz_to_cloud
 from gpinet_ros.ros.transport import apply_transport_profile
-
-_CLOUD_TYPE = 'sensor_msgs/msg/PointCloud2'
-
-
-def scan_files(folder: str | Path) -> list[Path]:
-    """Scan files of a folder in name order; ValueError when there are none."""
-    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in SUFFIXES)
-    if not files:
-        raise ValueError(f'{folder}: no {"/".join(SUFFIXES)} files')
-    return files
 
 
 def folder_clouds(folder: str | Path, frame_id: str) -> Iterator[tuple[str, PointCloud2]]:
@@ -52,17 +43,10 @@ def folder_clouds(folder: str | Path, frame_id: str) -> Iterator[tuple[str, Poin
 
 
 def bag_clouds(bag: str | Path, topic: str = '') -> Iterator[tuple[int, PointCloud2]]:
-    """(bag time ns, cloud) of one PointCloud2 topic of a rosbag2 (sqlite3 or mcap)."""
-    from rosbags.rosbag2 import Reader     # deferred: folder playback does not need it
-
-    with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.msgtype == _CLOUD_TYPE
-                 and (not topic or c.topic == topic)]
-        if not conns:
-            have = ', '.join(f'{c.topic} ({c.msgtype})' for c in reader.connections) or 'none'
-            raise ValueError(f'{bag}: no PointCloud2 topic {topic!r} (topics: {have})')
-        for _, t_ns, raw in reader.messages(connections=conns[:1]):
-            yield t_ns, deserialize_message(raw, PointCloud2)
+    """(bag time ns, cloud) of one PointCloud2 topic of a rosbag2 (sqlite3 or mcap): `topic`,
+    else the first one."""
+    for t_ns, raw, _ in bag_messages(bag, topic, first=True):
+        yield t_ns, deserialize_message(raw, PointCloud2)
 
 
 class Player(Node):
@@ -135,13 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _is_bag(source: str) -> bool:
-    return not Path(source).is_dir() or (Path(source) / 'metadata.yaml').exists()
-
-
 def _play_once(player: Player, args: argparse.Namespace, sched: Schedule) -> int:
     """One pass over the source, paced by ``sched`` (which carries over to the next loop)."""
-    is_bag = _is_bag(args.source)
+    is_bag = is_rosbag(args.source)
     items = (bag_clouds(args.source, args.bag_topic) if is_bag
              else folder_clouds(args.source, args.frame_id))
     sent, loop_first = 0, None
@@ -178,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     player = Player(args.topic, reliable=not args.best_effort)
     log = player.get_logger()
     log.info(transport)
-    sched = Schedule(args.rate if args.rate >= 0 else (0.0 if _is_bag(args.source) else 10.0))
+    sched = Schedule(args.rate if args.rate >= 0 else (0.0 if is_rosbag(args.source) else 10.0))
     code, loops = 0, 0
     try:
         if args.wait > 0 and not player.wait_for_subscribers(1, args.wait):

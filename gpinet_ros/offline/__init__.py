@@ -1,0 +1,1 @@
+"""Offline tools without ROS: gpinet-odometry over recorded data, and the figures."""
