@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_command(PROG, lambda: _run(args))
+    return run_command(PROG, lambda: _command(args))
 
 
 def _check_extras() -> None:
@@ -111,7 +111,7 @@ def _out_folder(args: argparse.Namespace) -> Path:
     return out
 
 
-def _run(args: argparse.Namespace) -> int:
+def _command(args: argparse.Namespace) -> int:
     from gpinet_ros.core.config import load_config
     from gpinet_ros.offline.sources import open_source
     from gpinet_ros.offline.trajectory import read_reference
@@ -216,8 +216,8 @@ def _write_results(out: Path, rows: list[ScanRow], config, source, args: argpars
 
     from gpinet_ros.core.io import write_points
     from gpinet_ros.offline.plots import trajectory_figure
-    from gpinet_ros.offline.trajectory import (evaluate, read_reference, reference_positions,
-                                               trajectory, write_trajectory)
+    from gpinet_ros.offline.trajectory import (read_reference, reference_positions, trajectory,
+                                               trajectory_errors, write_trajectory)
 
     published = [r for r in rows if r.accepted]
     _write_scans_csv(out / 'scans.csv', rows)
@@ -231,7 +231,7 @@ def _write_results(out: Path, rows: list[ScanRow], config, source, args: argpars
     metrics, ref_xyz = None, None
     if args.gt:
         ref = read_reference(args.gt, np.array([r.stamp for r in rows]), source.calibration)
-        metrics = evaluate(est, ref)
+        metrics = trajectory_errors(est, ref)
         ref_xyz = reference_positions(ref, est)
     posed = [r for r in rows if r.pose is not None]
     name = Path(args.data).name or str(args.data)
@@ -268,9 +268,11 @@ def summary_table(rows: list[ScanRow], metrics: dict | None) -> str:
             ('Reference path length', f'{m["path_length_m"]:.2f}', 'm'),
             ('Poses associated with the reference', f'{m["associated"]}', ''),
         ]
-    if totals:
-        lines += [('Time per scan (mean)', f'{np.mean(totals):.0f}', 'ms'),
-                  ('Average frequency', f'{1e3 / np.mean(totals):.1f}', 'Hz')]
+    if totals:      # the median: the first scan also pays one-time library start-up
+        lines += [('Time per scan (median; max)', f'{np.median(totals):.0f}; '
+                   f'{np.max(totals):.0f}', 'ms'),
+                  ('Frequency (1 / median time per scan)', f'{1e3 / np.median(totals):.1f}',
+                   'Hz')]
     w0 = max(len(a) for a, _, _ in lines + [('Metric', '', '')])
     w1 = max(len(b) for _, b, _ in lines + [('', 'Value', '')])
     w2 = max(len(c) for _, _, c in lines + [('', '', 'Units')])
