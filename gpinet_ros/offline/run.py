@@ -55,7 +55,9 @@ class ScanRow:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0],
+    p = argparse.ArgumentParser(prog=PROG, description='Odometry over recorded scans (rosbag2, '
+                                'KITTI sequence or folder of scans) without ROS, with '
+                                'trajectories, a per-scan table and plots to look at.',
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog='\n'.join(__doc__.split('\n')[2:]))
     p.add_argument('data', help='rosbag2 (folder or .db3 / .mcap), KITTI sequence folder '
@@ -250,7 +252,7 @@ def _write_results(out: Path, rows: list[ScanRow], config, source, args: argpars
 def summary_table(rows: list[ScanRow], metrics: dict | None) -> str:
     """The printed summary: scans per path, timing and, with a reference, the errors."""
     count = {p: sum(r.path == p for r in rows) for p in
-             ('track', 'global', 'recovered', 'failed', 'unreadable', 'unusable')}
+             ('origin', 'track', 'global', 'recovered', 'failed', 'unreadable', 'unusable')}
     published = sum(r.accepted for r in rows)
     totals = [r.timings_ms['total'] for r in rows if 'total' in r.timings_ms]
     lines = [('Scans', f'{len(rows)}', ''),

@@ -1,7 +1,7 @@
 """Trajectories on disk (TUM and KITTI, through evo's file interface) and their errors against a
 reference, computed by evo (https://github.com/MichaelGrupp/evo), not by hand.
 
-Metrics (evaluate()):
+Metrics (trajectory_errors()):
 - ATE: evo APE, translation part (m), after the SE(3) Umeyama alignment of the estimate's
   positions onto the reference's (no scale), RMSE over the associated poses. Rotation (deg):
   evo APE rotation angle with the first poses aligned instead (align_origin), because
@@ -85,7 +85,7 @@ def read_reference(path: str | Path, stamps: np.ndarray,
     return trajectory(stamps, poses)
 
 
-def evaluate(estimate, reference, max_diff: float = 0.01) -> dict:
+def trajectory_errors(estimate, reference, max_diff: float = 0.01) -> dict:
     """ATE, RPE and end drift (module docstring) of `estimate` against `reference`;
     ValueError when fewer than two poses associate."""
     from evo.core import metrics, sync

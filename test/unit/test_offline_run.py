@@ -146,6 +146,24 @@ def test_reference_pose_files_chain_the_json():
     np.testing.assert_allclose(tum[:, 1:4], kitti[:, [3, 7, 11]], atol=1e-9)
 
 
+def test_kitti_reference_with_calibration_is_moved_into_the_lidar_frame(tmp_path):
+    """A KITTI sequence's poses are of camera 0: with calib.txt's Tr (velodyne -> cam0) the
+    reference becomes inv(Tr) P Tr, the LiDAR's poses."""
+    from gpinet_ros.core.geometry import axis_angle_matrix, make_transform
+    from gpinet_ros.offline.trajectory import read_reference
+
+    Tr = make_transform(axis_angle_matrix(np.array([1.0, 0.0, 0.0]), np.pi / 2),
+                        np.array([0.1, -0.2, 0.3]))
+    lidar = [make_transform(axis_angle_matrix(np.array([0, 0, 1.0]), 0.1 * i),
+                            np.array([i, 0.5 * i, 0.0])) for i in range(3)]
+    cam = tmp_path / 'poses.txt'
+    rows = [(Tr @ P @ np.linalg.inv(Tr))[:3].ravel() for P in lidar]
+    cam.write_text('\n'.join(' '.join(f'{v:.12f}' for v in row) for row in rows))
+    ref = read_reference(cam, np.array([0.0, 0.1, 0.2]), Tr)
+    np.testing.assert_allclose(ref.poses_se3, lidar, atol=1e-9)
+    np.testing.assert_allclose(ref.timestamps, [0.0, 0.1, 0.2])
+
+
 def test_unreadable_scan_is_reported_and_the_run_goes_on(tmp_path, capsys):
     scans = tmp_path / 'scans'
     scans.mkdir()
