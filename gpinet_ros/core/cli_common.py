@@ -1,8 +1,9 @@
 """What every command line shares: the `--set` option and one error / exit-code convention.
 
-Exit codes of gpinet-register, gpinet-eval, gpinet-train and gpinet-make-data: 0 done;
-1 ran, but the registration was rejected (gpinet-register); 2 bad input, arguments or
-config, said in one line on stderr (``PROG: error: ...``); 130 interrupted (Ctrl-C).
+Exit codes of gpinet-register, gpinet-odometry, gpinet-eval, gpinet-train and
+gpinet-make-data: 0 done; 1 ran, but the registration was rejected (gpinet-register) or no
+scan could be registered (gpinet-odometry); 2 bad input, arguments or config, said in one line
+on stderr (``PROG: error: ...``); 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations

@@ -132,7 +132,7 @@ def pair_figure(path: str | Path, src: np.ndarray, tgt: np.ndarray, transform: n
                     _lines(ax, corr_src[out], corr[out, 3:], axes, OUTLIER_RGBA)
                     _lines(ax, corr_src[inl], corr[inl, 3:], axes, INLIER_RGBA, dots=True)
                 else:
-                    idx = evenly_spaced(np.arange(len(corr)), MAX_LINES['inliers'])
+                    idx = evenly_spaced(np.arange(len(corr)), MAX_LINES['outliers'])
                     _lines(ax, corr_src[idx], corr[idx, 3:], axes, REJECTED_RGBA)
             ax.set_title(f'{stage}: {view}', fontsize=9)
             _frame(ax, [tgt, cloud], axes)
@@ -142,7 +142,8 @@ def pair_figure(path: str | Path, src: np.ndarray, tgt: np.ndarray, transform: n
         shown = ', at most {} / {} drawn'.format(*MAX_LINES.values())
         key = (f'inliers ({int(mask.sum())}, green) / outliers ({int((~mask).sum())}, red)'
                f'{shown}' if accepted else
-               f'correspondences under the refused pose ({len(corr)}, orange)')
+               f'correspondences under the refused pose ({len(corr)}, orange, at most '
+               f'{MAX_LINES["outliers"]} drawn)')
         axs[1, 0].set_xlabel(key, fontsize=8)
     fig.suptitle(title, fontsize=9, wrap=True)
     return _save(fig, path, dpi)

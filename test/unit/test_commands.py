@@ -7,6 +7,7 @@ from gpinet_ros.core import cli
 from gpinet_ros.core.cli_common import parse_sets
 from gpinet_ros.evaluation import evaluate
 from gpinet_ros.learning import data, train
+from gpinet_ros.offline import run
 
 
 @pytest.mark.parametrize('main, argv, prog, says', [
@@ -20,6 +21,8 @@ from gpinet_ros.learning import data, train
     (train.main, ['--set', 'train.epochs=0', '--out', '/nonexistent/run'], 'gpinet-train',
      'train.epochs'),
     (data.main, ['--out', '/nonexistent/cache'], 'gpinet-make-data', '--num-pairs'),
+    (run.main, ['scans/', '--set', 'nsm.k1'], 'gpinet-odometry', 'section.field=value'),
+    (run.main, ['/nonexistent/bag'], 'gpinet-odometry', 'no such file or folder'),
 ])
 def test_bad_input_is_one_line_and_exit_2(main, argv, prog, says, capsys):
     assert main(argv) == 2
