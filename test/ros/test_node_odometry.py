@@ -128,7 +128,9 @@ def test_unreadable_params_file_fails_cleanly(tmp_path, label):
     out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert out.returncode == 1 and 'Traceback' not in out.stderr, out.stderr
-    lines = [x for x in out.stderr.splitlines() if 'cannot initialise ROS' in x]
+    # a missing file or a directory is refused before rcl starts, a malformed one by rcl
+    lines = [x for x in out.stderr.splitlines()
+             if 'cannot initialise ROS' in x or 'no such readable file' in x]
     assert len(lines) == 1, out.stderr
     record_row('parameters', f'params file {label}', 'refuses to start: one clear line, exit 1',
                'exit 1: ' + lines[0].replace(str(tmp_path), '<tmp>').split(', at ')[0])
