@@ -1,5 +1,9 @@
-"""Ray-cast sensor models: pinhole depth cameras (three noise models), spinning LiDARs
-(16/32/64/128 beams) and a solid-state LiDAR with a non-repetitive rosette pattern.
+"""Ray-cast sensor models: pinhole depth cameras (three noise models), fragments fused from
+depth frames along a short camera path and resampled in space (3DMatch-like), spinning LiDARs
+(16/32/64/128 beams) and solid-state LiDARs with a non-repetitive rosette pattern.
+
+PRESETS names models of real sensors (checked against real clouds with core/sensor.py's
+measure_sensor: studies/sensor_models/README.md).
 
 A pose is a 4x4 T_world_sensor. Scans come back in the sensor frame, as (noisy, clean) pairs of
 (M, 3) float64 arrays: clean points lie exactly on the mesh (used for overlap and tests), noisy
@@ -143,14 +147,15 @@ class SpinningLidar:
     noise: float = 0.02             # range noise sigma, metres
     dropout: float = 0.05
     grazing_cos: float = 0.03
+    pattern: str = ''               # beam table: '' = beam_elevations(beams), 'ouster' = OS1
 
     @property
     def elevations(self) -> np.ndarray:
-        return np.radians(beam_elevations(self.beams))
+        return np.radians(_elevation_table(self.beams, self.pattern))
 
     def directions(self) -> np.ndarray:
         """(beams * azimuth_steps, 3) unit rays in the sensor frame; cached."""
-        return _spinning_rays(self.azimuth_steps, self.beams)
+        return _spinning_rays(self.azimuth_steps, self.beams, self.pattern)
 
     def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
         return self._scan_rays(scene, pose, self.directions(), rng)
@@ -187,6 +192,9 @@ class SolidStateLidar(SpinningLidar):
     petals: float = 7.31            # rosette frequency ratio; irrational-ish: no repeats
     min_range: float = 1.0
     max_range: float = 90.0
+    # visible(): 'rect' (|az|, |el| within the half fields of view, as training data was made)
+    # or 'ellipse' (the rosette's true outline: Avia's circular field of view)
+    fov_shape: str = 'rect'
 
     @property
     def elevations(self) -> np.ndarray:
@@ -209,8 +217,11 @@ class SolidStateLidar(SpinningLidar):
         az = np.arctan2(p[:, 1], p[:, 0])
         el = np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1, 1))
         fov = (r >= self.min_range) & (r <= self.max_range)
-        fov &= (np.abs(az) <= np.radians(self.hfov_deg / 2)) & (
-            np.abs(el) <= np.radians(self.vfov_deg / 2))
+        ha, hv = np.radians(self.hfov_deg / 2), np.radians(self.vfov_deg / 2)
+        if self.fov_shape == 'ellipse':
+            fov &= (az / ha) ** 2 + (el / hv) ** 2 <= 1.0
+        else:
+            fov &= (np.abs(az) <= ha) & (np.abs(el) <= hv)
         return _visible(scene, pose, world_pts, fov, tol)
 
 
@@ -223,9 +234,17 @@ def _pinhole_rays(width: int, height: int, focal: float) -> np.ndarray:
     return rays
 
 
+def _elevation_table(beams: int, pattern: str) -> np.ndarray:
+    if pattern == 'ouster':
+        return ouster_os1_elevations(beams)
+    if pattern:
+        raise ValueError(f"unknown beam pattern {pattern!r}: choose '' or 'ouster'")
+    return beam_elevations(beams)
+
+
 @lru_cache(maxsize=8)
-def _spinning_rays(azimuth_steps: int, beams: int = 64) -> np.ndarray:
-    el = np.radians(beam_elevations(beams))
+def _spinning_rays(azimuth_steps: int, beams: int = 64, pattern: str = '') -> np.ndarray:
+    el = np.radians(_elevation_table(beams, pattern))
     az = np.linspace(-np.pi, np.pi, azimuth_steps, endpoint=False)
     e, a = np.meshgrid(el, az, indexing='ij')
     rays = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1).reshape(-1, 3)
@@ -246,3 +265,93 @@ def _cast_with_normals(scene: Scene, pose: np.ndarray, unit_dirs: np.ndarray,
     cos = np.abs(np.einsum('ij,ij->i', n, dirs))
     t[cos < grazing_cos] = np.inf
     return t
+
+
+@dataclass(frozen=True)
+class FusedFragment:
+    """Depth frames along a short camera path fused and resampled on a `grid` voxel grid, as
+    3DMatch fragments are (50 frames TSDF-fused, the mesh sampled on a 6 mm grid): the cloud
+    has no single viewpoint and one point spacing whatever the range (the grid is coarser
+    than the frames' pixel spacing, as 3DMatch's 6 mm is for its 640 x 480 frames). The path is fixed by the
+    first pose (sideways along the camera's x axis, panning about its y axis), so visible()
+    knows every frame. Points come back in the first frame's camera frame."""
+
+    camera: DepthCamera = DepthCamera(dropout=0.0)
+    frames: int = 6
+    path_m: float = 0.4             # sideways travel from the first frame to the last
+    pan_deg: float = 20.0           # pan from the first frame to the last
+    grid: float = 0.02
+
+    @property
+    def max_range(self) -> float:
+        return self.camera.max_range
+
+    def poses(self, pose: np.ndarray) -> list[np.ndarray]:
+        out = []
+        for k in range(self.frames):
+            f = k / max(self.frames - 1, 1)
+            step = np.eye(4)
+            a = np.radians(self.pan_deg * f)
+            step[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+            step[0, 3] = self.path_m * f
+            out.append(pose @ step)
+        return out
+
+    def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
+        inv0 = np.linalg.inv(pose)
+        noisy, clean = [], []
+        for p in self.poses(pose):
+            n, c = self.camera.scan(scene, p, rng)
+            rel = inv0 @ p
+            noisy.append(n @ rel[:3, :3].T + rel[:3, 3])
+            clean.append(c @ rel[:3, :3].T + rel[:3, 3])
+        return _grid_resample(np.concatenate(noisy), np.concatenate(clean), self.grid)
+
+    def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
+                tol: float = 0.03) -> np.ndarray:
+        seen = np.zeros(len(world_pts), bool)
+        for p in self.poses(pose):
+            seen |= self.camera.visible(scene, p, world_pts, tol)
+        return seen
+
+
+def _grid_resample(noisy: np.ndarray, clean: np.ndarray, grid: float):
+    """One point per occupied `grid` voxel of the noisy cloud: the centroid of its noisy
+    points (the clean one of the same points)."""
+    keys = np.floor(noisy / grid).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+
+    def centroid(p):
+        out = np.zeros((len(counts), 3))
+        for d in range(3):
+            out[:, d] = np.bincount(inv, weights=p[:, d], minlength=len(counts))
+        return out / counts[:, None]
+
+    return centroid(noisy), centroid(clean)
+
+
+def ouster_os1_elevations(beams: int = 64) -> np.ndarray:
+    """Ouster OS1 beams: evenly spaced over a 33.2 deg (+-16.6) vertical field of view."""
+    return np.linspace(16.6, -16.6, beams)
+
+
+# Real sensors. Spinning: azimuth steps at 10 Hz (VLP-16 0.2 deg, HDL-32E 0.16 deg, HDL-64E
+# 0.17 deg, OS1 in 1024 or 2048 mode), range noise sigma from the data sheets (+-3 cm VLP-16,
+# +-2 cm HDL, ~1.5 cm OS1). Solid state: Livox Avia (70.4 deg circular field of view, ~24k
+# points per 0.1 s frame at 240k points/s, sigma 2 cm) at a 5k-point frame as in the issue's
+# walking data, and the Horizon (81.7 x 25.1 deg) of SolidStateLidar's defaults.
+PRESETS = {
+    'vlp16': SpinningLidar(beams=16, azimuth_steps=1800, noise=0.03),
+    'hdl32': SpinningLidar(beams=32, azimuth_steps=2250, noise=0.02),
+    'hdl64': SpinningLidar(beams=64, azimuth_steps=2048, noise=0.02),
+    'os1_64': SpinningLidar(beams=64, azimuth_steps=1024, noise=0.015, pattern='ouster'),
+    'os1_128': SpinningLidar(beams=128, azimuth_steps=1024, noise=0.015),
+    'avia': SolidStateLidar(hfov_deg=70.4, vfov_deg=70.4, points_per_scan=5000, noise=0.02,
+                            dropout=0.02, fov_shape='ellipse'),
+    'avia_24k': SolidStateLidar(hfov_deg=70.4, vfov_deg=70.4, points_per_scan=24_000,
+                                noise=0.02, dropout=0.02, fov_shape='ellipse'),
+    'horizon': SolidStateLidar(noise=0.02),
+    'kinect': DepthCamera(),
+    'fused_fragment': FusedFragment(),
+}
