@@ -269,18 +269,21 @@ def _cast_with_normals(scene: Scene, pose: np.ndarray, unit_dirs: np.ndarray,
 
 @dataclass(frozen=True)
 class FusedFragment:
-    """Depth frames along a short camera path fused and resampled on a `grid` voxel grid, as
-    3DMatch fragments are (50 frames TSDF-fused, the mesh sampled on a 6 mm grid): the cloud
-    has no single viewpoint and one point spacing whatever the range (the grid is coarser
-    than the frames' pixel spacing, as 3DMatch's 6 mm is for its 640 x 480 frames). The path is fixed by the
-    first pose (sideways along the camera's x axis, panning about its y axis), so visible()
-    knows every frame. Points come back in the first frame's camera frame."""
+    """Depth frames along a short camera path fused as 3DMatch fragments are (50 frames fused
+    in a TSDF, whose surface is sampled on a 6 mm grid): the surface that some frame sees,
+    sampled uniformly at about `grid` spacing (the mesh stands in for the TSDF's surface),
+    so the cloud has no single viewpoint and one point spacing whatever the range. The path
+    is fixed by the first pose (sideways along the camera's x axis, panning about its y
+    axis), so visible() knows every frame. Points come back in the first frame's camera
+    frame."""
 
-    camera: DepthCamera = DepthCamera(dropout=0.0)
+    camera: DepthCamera = DepthCamera(dropout=0.0, max_range=3.5)   # 3DMatch: depth < ~3.5 m
     frames: int = 6
     path_m: float = 0.4             # sideways travel from the first frame to the last
     pan_deg: float = 20.0           # pan from the first frame to the last
     grid: float = 0.02
+    # the TSDF averages every frame that saw a surface: the camera's noise sigma times this
+    noise_factor: float = 0.2
 
     @property
     def max_range(self) -> float:
@@ -298,14 +301,21 @@ class FusedFragment:
         return out
 
     def scan(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator):
+        """The mesh sampled uniformly (one point per grid^2 of area, as a TSDF's surface is)
+        where some frame of the path sees it, with the camera's axial noise; in the first
+        frame's camera frame."""
+        world = _surface_samples(scene, self.grid, rng)
+        near = np.linalg.norm(world - pose[:3, 3], axis=1) < self.camera.max_range + self.path_m
+        world = world[near]
+        seen = self.visible(scene, pose, world, tol=0.5 * self.grid)
         inv0 = np.linalg.inv(pose)
-        noisy, clean = [], []
-        for p in self.poses(pose):
-            n, c = self.camera.scan(scene, p, rng)
-            rel = inv0 @ p
-            noisy.append(n @ rel[:3, :3].T + rel[:3, 3])
-            clean.append(c @ rel[:3, :3].T + rel[:3, 3])
-        return _grid_resample(np.concatenate(noisy), np.concatenate(clean), self.grid)
+        clean = world[seen] @ inv0[:3, :3].T + inv0[:3, 3]
+        r = np.linalg.norm(clean, axis=1)
+        sigma = self.noise_factor * (self.camera.noise_a
+                                     + self.camera.noise_b * (clean[:, 2] - 0.4) ** 2)
+        scale = 1.0 + sigma * rng.standard_normal(len(r)) / np.maximum(r, 1e-9)
+        noisy = clean * scale[:, None]
+        return noisy, clean
 
     def visible(self, scene: Scene, pose: np.ndarray, world_pts: np.ndarray,
                 tol: float = 0.03) -> np.ndarray:
@@ -315,20 +325,17 @@ class FusedFragment:
         return seen
 
 
-def _grid_resample(noisy: np.ndarray, clean: np.ndarray, grid: float):
-    """One point per occupied `grid` voxel of the noisy cloud: the centroid of its noisy
-    points (the clean one of the same points)."""
-    keys = np.floor(noisy / grid).astype(np.int64)
-    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-
-    def centroid(p):
-        out = np.zeros((len(counts), 3))
-        for d in range(3):
-            out[:, d] = np.bincount(inv, weights=p[:, d], minlength=len(counts))
-        return out / counts[:, None]
-
-    return centroid(noisy), centroid(clean)
+def _surface_samples(scene: Scene, spacing: float, rng: np.random.Generator) -> np.ndarray:
+    """Points uniformly on the scene's triangles, about one per spacing^2 of area."""
+    v = scene.vertices[scene.triangles].astype(np.float64)        # (T, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    counts = np.floor(area / spacing ** 2 + rng.random(len(area))).astype(np.int64)
+    tri = np.repeat(np.arange(len(area)), counts)
+    a, b = rng.random(len(tri)), rng.random(len(tri))
+    flip = a + b > 1.0
+    a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
+    t = v[tri]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 def ouster_os1_elevations(beams: int = 64) -> np.ndarray:
