@@ -267,8 +267,8 @@ def _spacing_noise_growth(sub: np.ndarray) -> tuple[float, float, float]:
     nb = sub[idx]                                          # (Q, k, 3)
     centred = nb - nb.mean(axis=1, keepdims=True)
     eig = np.linalg.eigvalsh(np.einsum('qki,qkj->qij', centred, centred) / k)
-    planar = (eig[:, 1] > 0.05 * eig[:, 2]) & (eig[:, 0] < 0.3 * eig[:, 1])
-    if not planar.any():
+    planar = (eig[:, 1] > 0.15 * eig[:, 2]) & (eig[:, 0] < 0.3 * eig[:, 1])
+    if planar.mean() < 0.05:            # sparse rings: neighbourhoods are lines
         return spacing, float('nan'), growth
     noise = np.sqrt(np.maximum(eig[planar, 0], 0.0) * k / max(k - 3, 1))
     return spacing, float(np.median(noise)), growth
