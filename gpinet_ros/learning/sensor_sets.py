@@ -185,7 +185,7 @@ def synthetic_pairs(name: str, split: str) -> Iterator[LabelledPair]:
                                'no_overlap')
 
 
-def real_pairs(name: str, split: str) -> Iterator[LabelledPair]:
+def bundled_class_pairs(name: str, split: str) -> Iterator[LabelledPair]:
     """The bundled real pairs of a class: KITTI and MulRan (spin64), 3DMatch (fused)."""
     off = 0 if split == 'calib' else 1
     if name == 'spin64':
@@ -213,7 +213,7 @@ def sensor_pairs(name: str, split: str, real: bool = True) -> Iterator[LabelledP
         raise ValueError(f'unknown split {split!r}: choose one of {SPLITS}')
     yield from synthetic_pairs(name, split)
     if real:
-        yield from real_pairs(name, split)
+        yield from bundled_class_pairs(name, split)
 
 
 def livox_pair(directory) -> tuple[np.ndarray, np.ndarray] | None:
