@@ -37,8 +37,8 @@ OCCLUSION_SHARE_MAX = 0.25      # more points behind nearer ones: no single view
 SPACING_GROWTH_MIN = 0.2        # spacing growing slower with range: resampled, no viewpoint
 RING_FIELDS = ('ring', 'line', 'laser_id', 'channel')
 TIME_FIELDS = ('t', 'time', 'timestamp', 'offset_time')
-_SUBSAMPLE = 8000               # points per measurement after the cell subsample
-_QUERIES = 1000                 # query points per neighbour statistic
+_SUBSAMPLE = 4000               # points per measurement after the cell subsample
+_QUERIES = 800                 # query points per neighbour statistic
 
 
 @dataclass(frozen=True)
@@ -225,6 +225,11 @@ def _cell_subset(xyz: np.ndarray, cell: float, limit: int) -> np.ndarray:
     h = keys[:, 0] * np.int32(73856093)           # int32 arithmetic wraps: still a hash
     h ^= keys[:, 1] * np.int32(19349663)
     h ^= keys[:, 2] * np.int32(83492791)
+    # mix the bits, else neighbouring cells are kept together and the subset clusters
+    h = h.astype(np.int64) & 0xFFFFFFFF
+    h ^= h >> 16
+    h = (h * 0x45D9F3B) & 0xFFFFFFFF
+    h ^= h >> 16
     every = -(-len(xyz) // limit)
     while every > 1:                    # few cells (a small cloud): keep more of them
         rows = np.flatnonzero(h % every == 0)
