@@ -13,7 +13,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        ('share/' + package_name + '/weights', glob('weights/*.pt') + glob('weights/*.md')),
+        ('share/' + package_name + '/weights', glob('weights/*.pt') + glob('weights/*.md')
+         + glob('weights/*.json')),
         ('share/' + package_name + '/data', glob('data/*.json') + glob('data/*.md')),
         ('share/' + package_name + '/data/kitti_clip', glob('data/kitti_clip/*.json')
          + glob('data/kitti_clip/LICENSE*')),

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What the rival check costs: pairs whose first attempt verifies, with and without it.
 
-    python benchmarks/bench_rivals.py [--profiles indoor,outdoor] [--splits test,fresh]
+    python -m benchmarks.bench_rivals [--profiles indoor,outdoor] [--splits test,fresh]
 
 An accepted pose is checked against its runner-up hypotheses when it is unsure (confidence
 under effort.sure_confidence) or contested (sure, but a hypothesis of another mode has nearly

@@ -152,7 +152,7 @@ def verify_cpu(pair, reg: Registrator, T: np.ndarray, repeats: int = 5) -> list[
                 for f in (src, tgt))
         for out in (cold, warm):
             w0, c0 = time.perf_counter(), time.process_time()
-            verify(s, t, T, reg.config)
+            verify(s, t, T, reg.verify_params)
             out.append((1e3 * (time.perf_counter() - w0), 1e3 * (time.process_time() - c0)))
     return [min(w for w, _ in cold), min(c for _, c in cold),
             min(w for w, _ in warm), min(c for _, c in warm)]

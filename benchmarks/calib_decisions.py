@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The evidence for the decision rules' thresholds, on the calibration pairs only.
 
-    python benchmarks/calib_decisions.py [--profiles indoor,outdoor]
+    python -m benchmarks.calib_decisions [--profiles indoor,outdoor]
                                          [--splits calib,calib_extra] [--json results/X.json]
 
 For every pair of the calibration splits (gpinet_ros.learning.verification_sets 'calib' and
@@ -23,17 +23,23 @@ degeneracy test can stop.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import sys
 import time
 
 import numpy as np
 
 from gpinet_ros.core.config import profile_config, with_overrides
-from gpinet_ros.core.degeneracy import slide_test, weak_motions
-from gpinet_ros.core.geometry import invert, transform_points
-from gpinet_ros.core.geometry import pose_errors
-from gpinet_ros.core.pipeline import Registrator, distinct
+from gpinet_ros.core.decision import Candidate, decide, decision_params
+from gpinet_ros.core.degeneracy import slide_params, slide_test, weak_motions
+from gpinet_ros.core.geometry import (axis_angle_matrix, invert, make_transform, pose_errors,
+                                      transform_points)
+from gpinet_ros.core.hypotheses import distinct
+from gpinet_ros.core.pipeline import Registrator
+from gpinet_ros.core.verification import (degeneracy, refusals, Verification,
+                                          verify_params)
 from gpinet_ros.learning.verification_sets import (candidates, is_correct, labelled_pairs,
                                                    observable)
 
@@ -88,7 +94,7 @@ RAW = ('overlap_src', 'overlap_tgt', 'tight_share', 'structure_tight_share', 'ma
 
 
 def _slide(reg, src, tgt, T):
-    left, which = slide_test(src, tgt, T, reg.config)
+    left, which = slide_test(src, tgt, T, slide_params(reg.config))
     return round(left, 4), which
 
 
@@ -103,7 +109,7 @@ def _support(reg, src, tgt, T):
     part = []
     for f, g, M in ((src, tgt, T), (tgt, src, invert(T))):
         _, sq = g.icp.tree.batch_knn_search(np.ascontiguousarray(transform_points(M, f.points)),
-                                            1, num_threads=2)
+                                            1, num_threads=g.icp.num_threads)
         close = np.sqrt(np.maximum(sq[:, 0], 0)) < radius
         part.append(weakest_support(f.points[close], f.normals[close])[0])
     out['support_overlap'] = min(part)
@@ -177,31 +183,42 @@ def run(profile: str, splits: list[str], log) -> list[dict]:
     return rows
 
 
-def _passes_new(row: dict, cfg, tight: bool = True, slide: bool = True) -> tuple[bool, str]:
-    """The decision on one recorded row (the chosen pose): confidence and free space, under
-    min_constraint the slide test (slide False: the constraint score alone vetoes, the rule
-    before), the ambiguity margin, and (tight) a rival within the margin counts only when it
-    fits about as tightly (verification.fits_as_tightly, effort.ambiguity_tight_z)."""
-    from gpinet_ros.core.verification import fits_as_tightly, Verification
+def _pose(apart) -> np.ndarray:
+    """A pose `apart` = (degrees, metres) from the identity, as recorded for a rival."""
+    return make_transform(axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.radians(apart[0])),
+                          np.array([apart[1], 0.0, 0.0]))
 
-    acc, eff = cfg.acceptance, cfg.effort
+
+def _candidate(T: np.ndarray, v: Verification) -> Candidate:
+    return Candidate(T, np.zeros((0, 6), np.float32), np.zeros(0, bool), 1.0, 'icp', v, '')
+
+
+def _passes_new(row: dict, cfg, tight: bool = True, slide: bool = True) -> tuple[bool, str]:
+    """The decision on one recorded row (the chosen pose), by the pipeline's own rules
+    (verification.degeneracy / refusals, decision.decide) on the recorded numbers: under
+    min_constraint the slide test (slide False: the constraint score alone vetoes, the rule
+    before), and (tight) a rival within the ambiguity margin counts only when it fits about as
+    tightly (tight False: confidence alone). Returns (accepted, the rule that refused)."""
+    vp = verify_params(cfg)
     m = row.get('measurements')
-    if not m or row['confidence'] < acc.min_confidence:
+    if not m:
         return False, 'confidence'
-    if m['free_space_violation'] > acc.max_free_space:
-        return False, 'free space'
-    if (min(row['constraint_src'], row['constraint_tgt']) < acc.min_constraint
-            and not (slide and row.get('slide_left', np.inf) < acc.max_slide)):
-        return False, 'degenerate'
-    if row['confidence'] < eff.sure_confidence:
-        chosen = Verification(row['confidence'], True, '', m)
-        for r in row.get('rivals', []):
-            rv = Verification(r['confidence'], r['accepted'], '',
-                              {k: r[k] for k in ('tight_share', 'matched')})
-            if (r['confidence'] > row['confidence'] - eff.ambiguity_margin
-                    and (not tight or fits_as_tightly(rv, chosen, eff.ambiguity_tight_z))):
-                return False, 'ambiguous'
-    return True, ''
+    moved = (row['slide_left'], row.get('slide_motion', '')) if (
+        slide and 'slide_left' in row) else None
+    kinds = {k for k, _ in refusals(row['confidence'], m, vp,
+                                    degeneracy(m['constraint'], vp, moved))}
+    for kind in ('confidence', 'free space', 'degenerate'):
+        if kind in kinds:
+            return False, kind
+    chosen = _candidate(np.eye(4), Verification(row['confidence'], True, '', m))
+    rivals = [_candidate(_pose(r['apart']), Verification(
+        r['confidence'], r['accepted'], '', {k: r[k] for k in ('tight_share', 'matched')}))
+        for r in row.get('rivals', [])]
+    params = decision_params(cfg)
+    if not tight:
+        params = dataclasses.replace(params, ambiguity_tight_z=math.inf)
+    verdict = decide(chosen, rivals, params, constraint=m['constraint'])
+    return verdict.accepted, ('' if verdict.accepted else verdict.rule)
 
 
 def _z(r: dict, m: dict) -> float:
@@ -261,10 +278,10 @@ def summarize(profile: str, rows: list[dict], out) -> None:
               lambda r: _passes_new(r, cfg, tight=False)[0]),
              (f'new: slide test, margin and tightness (z {eff.ambiguity_tight_z:g})',
               lambda r: _passes_new(r, cfg)[0]))
-    for name, decide in rules:
-        acc_ok = sum(decide(r) and r['correct'] for r in rows)
-        acc_bad = sum(decide(r) and not r['correct'] for r in rows)
-        rej = [r for r in rows if r['correct'] and not decide(r)]
+    for name, accepts in rules:
+        acc_ok = sum(accepts(r) and r['correct'] for r in rows)
+        acc_bad = sum(accepts(r) and not r['correct'] for r in rows)
+        rej = [r for r in rows if r['correct'] and not accepts(r)]
         unobs = sum(not r.get('observable', True) for r in rej)
         out(f'| {name} | {acc_ok} | {acc_bad} | {len(rej)} ({unobs}) |')
     for r in rows:

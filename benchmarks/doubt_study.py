@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What the doubt step's wider search finds for every pose it doubts (effort.doubt_unsure).
 
-    python benchmarks/doubt_study.py [--profiles indoor,outdoor]
+    python -m benchmarks.doubt_study [--profiles indoor,outdoor]
                                      [--splits calib,calib_extra,fresh,test]
 
 One row per pair whose accepted pose was doubted: the decision and its correctness, the
@@ -14,15 +14,13 @@ reproduced and is rejected). The other pairs are counted, not listed.
 from __future__ import annotations
 
 import argparse
-from collections import Counter
-from pathlib import Path
 import sys
+from collections import Counter
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from gpinet_ros.core.config import profile_config  # noqa: E402
-from gpinet_ros.core.pipeline import distinct, distinct_mask, Registrator  # noqa: E402
-from gpinet_ros.learning.verification_sets import is_correct, labelled_pairs  # noqa: E402
+from gpinet_ros.core.config import profile_config
+from gpinet_ros.core.hypotheses import distinct, distinct_mask
+from gpinet_ros.core.pipeline import Registrator
+from gpinet_ros.learning.verification_sets import is_correct, labelled_pairs
 
 
 class _Recording(Registrator):

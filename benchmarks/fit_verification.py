@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Fit the logistic model of core/verification.py on the calibration splits (never test or fresh).
 
-    python benchmarks/fit_verification.py [--profiles indoor,outdoor] [--out results/]
-                                          [--splits calib[,calib_extra]]
+    python -m benchmarks.fit_verification [--profiles indoor,outdoor] [--out results/]
+                                          [--splits calib[,calib_extra]] [--weights weights/]
 
 For every calibration pair (gpinet_ros.learning.verification_sets, split 'calib', which the
 shipped coefficients come from, and optionally 'calib_extra'; never 'test' or 'fresh') the poses
@@ -10,13 +10,17 @@ the verifier must judge are generated and refined like the pipeline's (the best 
 hypotheses, the truth, the truth perturbed beyond the success thresholds), measured by
 verify() and labelled correct / wrong by the success thresholds (effort.distinct_deg / _m).
 An L2-regularised logistic regression (Newton steps, numpy) maps the measurements to a
-probability. Prints the COEFFICIENTS entries to paste into core/verification.py and writes
-the labelled samples to OUT/verification_calib_<profile>.json.
+probability. Writes the model to WEIGHTS/verification_<profile>.json (what the pipeline
+loads: the coefficients, the feature names, the splits and poses it was fitted on, the date
+and the command; --weights '' writes none), prints the coefficients, and writes the labelled
+samples to OUT/verification_calib_<profile>.json. The shipped files hold the calib-only fit
+(results/fit_verification.txt).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import sys
 import time
@@ -26,7 +30,7 @@ import numpy as np
 
 from gpinet_ros.core.config import profile_config
 from gpinet_ros.core.pipeline import Registrator
-from gpinet_ros.core.verification import FEATURE_NAMES, model_inputs
+from gpinet_ros.core.verification import FEATURE_NAMES, model_inputs, VerificationModel
 from gpinet_ros.learning.verification_sets import candidates, labelled_pairs
 
 
@@ -67,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--out', default='results')
     p.add_argument('--l2', type=float, default=0.05)
+    p.add_argument('--weights', default='weights',
+                   help="folder of the model files the pipeline loads ('' = write none)")
     p.add_argument('--splits', default='calib',
                    help="calibration splits, comma-separated: 'calib' (the shipped model's) "
                    "and 'calib_extra'; 'test' and 'fresh' are refused")
@@ -85,6 +91,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f'# {profile}: {len(y)} poses ({int(y.sum())} correct) from {"+".join(splits)}; '
               f'features {FEATURE_NAMES}')
         print(f"    '{profile}': ({', '.join(f'{v:.3f}' for v in b)}),")
+        if args.weights:
+            # three decimals, as printed: the shipped models were kept at that precision
+            model = VerificationModel(
+                profile, round(float(b[0]), 3), tuple(round(float(v), 3) for v in b[1:]),
+                {'splits': splits, 'poses': len(y), 'correct': int(y.sum()), 'l2': args.l2},
+                datetime.date.today().isoformat(),
+                'python -m benchmarks.fit_verification ' + ' '.join(
+                    argv if argv is not None else sys.argv[1:]))
+            path = Path(args.weights) / f'verification_{profile}.json'
+            path.write_text(model.to_json())
+            print(f'#   wrote {path}', file=sys.stderr)
         wrong, right = conf[y == 0], conf[y == 1]
         print(f'#   max confidence of a wrong pose {wrong.max() if len(wrong) else 0:.3f}, '
               f'min of a correct one {right.min() if len(right) else 0:.3f}')

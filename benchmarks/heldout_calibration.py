@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """How well a set of verification coefficients is calibrated on pairs it was not fitted on.
 
-    python benchmarks/heldout_calibration.py [--profiles indoor,outdoor] [--splits fresh,test]
+    python -m benchmarks.heldout_calibration [--profiles indoor,outdoor] [--splits fresh,test]
         [--coefficients results/fit_verification.txt] [--samples results/X_<profile>.json]
 
 The poses of every held-out pair (fit_verification.collect, as for the fit: the best distinct
 NSM hypotheses, the truth and the truth perturbed beyond the success thresholds, each refined
 like the pipeline's) are measured once by verify(); then each model turns the measurements into a
-confidence: the coefficients in core/verification.py ('shipped') and, with --coefficients,
+confidence: the shipped model (weights/verification_<profile>.json) and, with --coefficients,
 those of a fit_verification.py output (named after the file), e.g.
 results/fit_verification_calib_extra.txt (calib + calib_extra, not shipped). Printed per
 model: Brier score, log loss, expected calibration error (10 bins), AUROC, and at
@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fit_verification import collect      # benchmarks/, on the path when run as a script
+from benchmarks.fit_verification import collect
 from gpinet_ros.core.config import profile_config
-from gpinet_ros.core.verification import COEFFICIENTS, model_inputs
+from gpinet_ros.core.verification import model_inputs, shipped_model
 from gpinet_ros.evaluation.metrics import calibration_scores
 
 
@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         print('| model | Brier | log loss | ECE | AUROC | wrong >= min_confidence | '
               'correct < min_confidence |')
         print('|---|---|---|---|---|---|---|')
-        models, probabilities = {'shipped': COEFFICIENTS[profile]}, {}
+        shipped = shipped_model(profile)
+        models, probabilities = {'shipped': (shipped.intercept, *shipped.weights)}, {}
         if profile in refit:
             models[Path(args.coefficients).stem] = refit[profile]
         for name, b in models.items():

@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
 """Which runner-up hypotheses of a sure pose are rivals: the mode test behind the contested check.
 
-    python benchmarks/rival_modes.py [--profiles indoor,outdoor]
+    python -m benchmarks.rival_modes [--profiles indoor,outdoor]
                                      [--splits test,fresh,calib,calib_extra]
 
 For every pair accepted sure (confidence >= effort.sure_confidence) on the first attempt: the
 best hypothesis distinct from the pose (further than the success thresholds), how far it is
-and how many of its FPFH inliers are the pose's or its estimate's (pipeline.same_mode), the
+and how many of its FPFH inliers are the pose's or its estimate's (hypotheses.same_mode), the
 score gap to it (the contested check before session 10) and to the best hypothesis of another
 mode (now). The table counts the pairs each gap makes contested.
 """
@@ -14,20 +14,19 @@ mode (now). The table counts the pairs each gap makes contested.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
 from gpinet_ros.core.config import profile_config
 from gpinet_ros.core.geometry import inlier_labels, pose_errors
-from gpinet_ros.core.pipeline import Registrator, _ok, distinct_mask, score_gap
+from gpinet_ros.core.hypotheses import distinct_mask, score_gap
+from gpinet_ros.core.pipeline import Registrator
 from gpinet_ros.learning.verification_sets import is_correct, labelled_pairs
 
 
 def run(profile: str, splits: list[str]) -> list[tuple]:
     reg = Registrator(profile_config(profile))
     eff, thr = reg.config.effort, reg.config.nsm.inlier_threshold
-    by_pose = dataclasses.replace(eff, same_mode_share=0.0)
     rows = []
     print(f'{profile}:')
     for split in splits:
@@ -35,12 +34,15 @@ def run(profile: str, splits: list[str]) -> list[tuple]:
             src, tgt = reg.features(pair.src), reg.features(pair.tgt)
             first = reg._attempt('first', src, tgt, reg.config.correspondences.mutual,
                                  reg.config.nsm, reg.scorer)
-            if not _ok(first) or first.chosen.verification.confidence < eff.sure_confidence:
+            if not first.ok or first.chosen.verification.confidence < eff.sure_confidence:
                 continue
             est, cand = first.estimate, first.chosen
             T, mode = cand.transform, cand.mode
-            old = score_gap(est, first.corr, T, mode, by_pose, thr)
-            new = score_gap(est, first.corr, T, mode, eff, thr)
+            # by pose: every distinct hypothesis counts (same_mode_share 0); by mode: not those
+            # resting on the chosen pose's inliers
+            old = score_gap(est, first.corr, T, mode, eff.distinct_deg, eff.distinct_m, 0.0, thr)
+            new = score_gap(est, first.corr, T, mode, eff.distinct_deg, eff.distinct_m,
+                            eff.same_mode_share, thr)
             apart = (est.support > 0) & distinct_mask(est.hypotheses, T, eff.distinct_deg,
                                                       eff.distinct_m)
             near = ''

@@ -1,17 +1,17 @@
 #!/usr/bin/env python3
 """verify() alone on two test pairs at their true pose: best of 7 calls, wall / process CPU ms.
 
-    python benchmarks/verify_time.py [--profiles indoor,outdoor] [--set SECTION.FIELD=VALUE]
+    python -m benchmarks.verify_time [--profiles indoor,outdoor] [--set SECTION.FIELD=VALUE]
 
 Fresh clouds each call (structure masks, range image and constraint scores computed inside,
 as for a new pair): the cold half of bench_verification.verify_cpu. Small enough to run
-from two checkouts in turn (`cd OTHER && PYTHONPATH=. python .../verify_time.py`), which is
+from two checkouts in turn (`cd OTHER && python -m benchmarks.verify_time`), which is
 how a code change is told from the machine's speed phases.
 """
 
 import argparse
 
-from bench_verification import verify_cpu   # benchmarks/, on the path when run as a script
+from benchmarks.bench_verification import verify_cpu
 from gpinet_ros.core.cli_common import add_set_option, parse_sets
 from gpinet_ros.core.config import profile_config, with_overrides
 from gpinet_ros.core.pipeline import Registrator

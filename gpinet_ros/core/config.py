@@ -52,7 +52,7 @@ class FeatureConfig:
     """Normals (small_gicp, k nearest) and FPFH (Open3D), computed for the keypoints only."""
 
     normal_neighbors: int = _param(30, 'neighbours per normal / covariance', 3, 1000)
-    fpfh_radius: float = _param(0.25, 'FPFH support radius (m)', 1e-3, 100.0)
+    fpfh_radius: float = _param(INDOOR.fpfh_radius, 'FPFH support radius (m)', 1e-3, 100.0)
     fpfh_max_nn: int = _param(100, 'FPFH neighbours at most; drives the cost', 3, 1000)
     num_keypoints: int = _param(2500, 'keypoint budget per cloud = correspondence budget',
                                 10, 100_000)
@@ -111,7 +111,7 @@ class RefineConfig:
 
     icp: str = _param('gicp', 'local refinement after the global estimate',
                       choices=ICP_METHODS)
-    max_correspondence_distance: float = _param(0.15, 'ICP matching distance (m)',
+    max_correspondence_distance: float = _param(INDOOR.icp_distance, 'ICP matching distance (m)',
                                                 1e-3, 100.0)
     voxel_resolution: float = _param(0.2, "vgicp: voxel size of the target's Gaussian map (m)",
                                      1e-3, 100.0)
@@ -142,8 +142,9 @@ class AcceptanceConfig:
                                     '0 = the constraint score alone vetoes', 0.0, 10.0)
     min_confidence: float = _param(0.5, 'verification confidence needed (calibrated '
                                         'probability that the pose is right)', 0.0, 1.0)
-    overlap_radius: float = _param(0.1, 'verification: a point has a partner in the other '
-                                        'cloud within this distance (m)', 1e-3, 100.0)
+    overlap_radius: float = _param(INDOOR.overlap_radius, 'verification: a point has a '
+                                   'partner in the other cloud within this distance (m)',
+                                   1e-3, 100.0)
     max_verify_points: int = _param(6000, 'verification: points sampled per cloud (cost)',
                                     100, 10**6)
     free_space: bool = _param(True, 'verification: check that no source point lies in '
@@ -187,15 +188,19 @@ class EffortConfig:
                                            'tight_share at most this many standard errors '
                                            "below the chosen pose's (large = confidence "
                                            'alone)', 0.0, 1000.0)
-    # rival_gap: synthetic room/748 (calib_extra split), sure and 120 deg off, has a score gap
-    # of 0.51 to its best hypothesis of another mode; the one leading ICP to the truth is next
+    # rival_gap: in a symmetric scene each mode is supported by its own share of the FPFH
+    # inliers, so a wrong first choice leaves the true mode's support close to its own (gap
+    # under about 0.5; synthetic room/748, 120 deg off, has 0.51); a scene with one solution
+    # leaves the other modes chance support (gap near 1). The value is the margin between
+    # (rival_modes.py counts the sure pairs each value contests).
     rival_gap: float = _param(0.55, 'a sure pose whose best hypothesis of another mode '
                                     '(score_gap, same_mode_share) has more than 1 - rival_gap '
                                     'of its FPFH support (a symmetric or repetitive scene) is '
                                     'checked against its rivals like an unsure one; 0 = never',
                               0.0, 1.0)
-    # rival_tries: with same-mode runner-ups skipped, room/748's truth and room/739's twin are
-    # found within 2 tries; 3 and 6 gave the same decisions on all four splits
+    # rival_tries: same-mode runner-ups are skipped, so the best few remaining hypotheses are
+    # the other modes themselves; a rival mode is among the first few or it has too little
+    # support to matter (3 and 6 gave the same decisions on all four splits)
     rival_tries: int = _param(3, 'runner-up hypotheses of another mode refined (ICP) and '
                                  'verified at most when a sure pose is contested (rival_gap)',
                               1, 1000)
@@ -207,10 +212,10 @@ class EffortConfig:
     top_k: int = _param(1, 'distinct verified hypotheses to return '
                            '(RegistrationResult.alternatives); > 1 verifies rivals always',
                         1, 100)
-    distinct_deg: float = _param(15.0, 'hypotheses further apart in rotation are distinct '
-                                       '(the success threshold)', 0.0, 180.0)
-    distinct_m: float = _param(0.3, 'hypotheses further apart in translation are distinct',
-                               0.0, 1000.0)
+    distinct_deg: float = _param(INDOOR.max_rotation_deg, 'hypotheses further apart in '
+                                 'rotation are distinct (the success threshold)', 0.0, 180.0)
+    distinct_m: float = _param(INDOOR.max_translation_m, 'hypotheses further apart in '
+                               'translation are distinct', 0.0, 1000.0)
 
 
 @dataclass(frozen=True)
@@ -315,14 +320,16 @@ def profile_config(profile: str) -> GPINetConfig:
             preprocess=PreprocessConfig(voxel_size=OUTDOOR.voxel_size, min_range=2.0,
                                         max_range=80.0),
             # Neighbourhood sizes drive the FPFH cost (Open3D's runs on one core).
-            features=FeatureConfig(normal_neighbors=15, fpfh_radius=2.5, fpfh_max_nn=25,
+            features=FeatureConfig(normal_neighbors=15, fpfh_radius=OUTDOOR.fpfh_radius,
+                                   fpfh_max_nn=25,
                                    num_keypoints=1500),
             nsm=NSMConfig(inlier_threshold=OUTDOOR.inlier_threshold, sigma_d=OUTDOOR.sigma_d,
                           max_seeds=100),
             # VGICP looks correspondences up in a voxel map instead of a KD-tree: half the
             # cost of GICP on these scans, within 0.01 deg / 0.5 cm of it on the KITTI clip.
             refine=RefineConfig(icp='vgicp', voxel_resolution=1.0,
-                                max_correspondence_distance=1.0, max_correction_m=2.0),
+                                max_correspondence_distance=OUTDOOR.icp_distance,
+                                max_correction_m=2.0),
             # Correct LiDAR poses 10-20 m apart carry 3-17 FPFH inliers: the inlier gates
             # only pre-filter, verification decides. Plane / corridor scores stay under
             # 0.002; synthetic streets with a correct pose score 0.02-0.04 (0.05 rejected them).
@@ -330,13 +337,15 @@ def profile_config(profile: str) -> GPINetConfig:
             # verification splits, 3 ms less per new LiDAR pair (results/
             # bench_verification_outdoor_2000.txt)
             acceptance=AcceptanceConfig(min_constraint=0.015,
-                                        overlap_radius=1.0, max_verify_points=2000,
+                                        overlap_radius=OUTDOOR.overlap_radius,
+                                        max_verify_points=2000,
                                         # correct LiDAR poses stay under 3% (calib split)
                                         max_free_space=0.06),
             # no outdoor pose was sure and wrong on any split: the contest (4 of 113 sure LiDAR
             # pairs at 0.25, results/rival_modes.txt) is insurance, at the gap indoor first used
-            effort=EffortConfig(time_budget_ms=1500.0, max_seeds=300, distinct_deg=5.0,
-                                distinct_m=0.6, rival_gap=0.25),
+            effort=EffortConfig(time_budget_ms=1500.0, max_seeds=300,
+                                distinct_deg=OUTDOOR.max_rotation_deg,
+                                distinct_m=OUTDOOR.max_translation_m, rival_gap=0.25),
         )
     raise ValueError(f'unknown profile {profile!r}: choose one of {PROFILES} or a YAML file')
 

@@ -7,23 +7,51 @@ leaves translation along its axis free. The score is the smaller of the two eige
 (smallest / largest), in [0, 1]; near 0 means some motion is unobservable.
 
 A fragment that shows only a floor and one wall (a dihedral) is degenerate too: translation
-along their common edge is free. The synthetic room/202 of the verification test split is
-one (constraint 0.006, source side): none of its 3561 points has a normal within 60 deg of the
-free direction, so the smallest eigenvalue (0.0033 per point) is normal noise; sliding the
-source along it by up to 0.4 m keeps the verifier's confidence at 0.98, and ICP started 5-40
-cm off along it does not come back. Its pose was right by chance; the veto is right.
+along their common edge is free. No point's normal faces that direction, so the smallest
+eigenvalue is normal noise; sliding the source along the edge keeps the verification's
+confidence high, and ICP started off along it does not come back. Such a pose is right only by
+chance, so the veto is right (synthetic room/202 of the test split is one: constraint 0.006).
 
 The score is a cheap gate, not the decision: normal noise puts a floor under the smallest
 eigenvalue, so a cloud that a few dozen facing points do pin down (a box face across the
 edge, a door frame) scores as low as a bare dihedral. A pose under acceptance.min_constraint
 is therefore put through slide_test: ICP restarted off along the weak motions must come back
-(acceptance.max_slide). On the calibration splits (benchmarks/calib_decisions.py) correct
-poses of observable pairs left at most 0.12 of the offset (one 0.36), wrong poses 0.44 or more.
+(acceptance.max_slide). Pinned-down geometry brings ICP back to where it started, up to the
+noise of the fit; an unobservable motion leaves ICP where it was put, so the share of the offset
+left separates the two (the calibration numbers: benchmarks/calib_decisions.py).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from .config import GPINetConfig, RefineConfig
+from .refine import worker_threads
+
+# The slide test starts ICP this share of refine.max_correspondence_distance off: far enough
+# that a pose the geometry does not pin down stays visibly off, near enough that ICP still
+# finds its partners when the geometry does pin it down.
+SLIDE_SHIFT = 2.0 / 3.0
+
+
+@dataclass(frozen=True)
+class SlideParams:
+    """What slide_test reads, from the config (slide_params)."""
+
+    min_constraint: float       # acceptance.min_constraint: which motions are weak
+    refine: RefineConfig        # the ICP that is restarted
+    num_threads: int            # small_gicp threads (refine.num_threads, 0 resolved)
+
+    @property
+    def shift(self) -> float:
+        return SLIDE_SHIFT * self.refine.max_correspondence_distance
+
+
+def slide_params(config: GPINetConfig) -> SlideParams:
+    return SlideParams(config.acceptance.min_constraint, config.refine,
+                       worker_threads(config.refine.num_threads))
 
 
 def constraint_score(points: np.ndarray, normals: np.ndarray) -> float:
@@ -79,22 +107,22 @@ def _unit(normals: np.ndarray) -> np.ndarray:
                                 1e-12)[:, None]
 
 
-def slide_test(src, tgt, T: np.ndarray, config,
+def slide_test(src, tgt, T: np.ndarray, params: SlideParams,
                stop_at: float = np.inf) -> tuple[float, str]:
     """Whether the geometry pins the pose T (T_target_source) down along the motions that
-    constraint_score calls weak; src / tgt: CloudFeatures, config: GPINetConfig.
+    constraint_score calls weak; src / tgt: CloudFeatures.
 
     For every block (translation, rotation) of either cloud whose ratio is under
     acceptance.min_constraint, ICP (refine.*) is started from the pose moved both ways along
-    the block's weakest motion (weak_motions) by 2/3 of refine.max_correspondence_distance (a
-    rotation about the cloud's centroid by the angle that moves its points that far on
-    average). Returns the worst share of the start offset still left after ICP (RMS
-    displacement of the source points from ICP restarted at T itself, over their displacement
-    at the start) and which motion it was: about 0 when ICP comes back (the geometry
-    constrains the motion), about 1 when it stays where it was started (a plane, a corridor, a
-    floor and one wall), more when it drifts off. (0, '') when no block is weak. A motion
-    within about 25 deg of one already tried (both clouds weak the same way) is not tried
-    again; the test stops at the first run that leaves stop_at or more.
+    the block's weakest motion (weak_motions) by SLIDE_SHIFT (2/3) of
+    refine.max_correspondence_distance (a rotation about the cloud's centroid by the angle that
+    moves its points that far on average). Returns the worst share of the start offset still
+    left after ICP (RMS displacement of the source points from ICP restarted at T itself, over
+    their displacement at the start) and which motion it was: about 0 when ICP comes back (the
+    geometry constrains the motion), about 1 when it stays where it was started (a plane, a
+    corridor, a floor and one wall), more when it drifts off. (0, '') when no block is weak. A
+    motion within about 25 deg of one already tried (both clouds weak the same way) is not
+    tried again; the test stops at the first run that leaves stop_at or more.
 
     A source sampled exactly like the target (most of its points coincide with target points
     under T: a shifted copy, as in tests) locks GICP onto the shared sampling pattern along a
@@ -102,10 +130,10 @@ def slide_test(src, tgt, T: np.ndarray, config,
     from .geometry import axis_angle_matrix, make_transform, transform_points
     from .refine import icp_refine
 
-    acc, ref = config.acceptance, config.refine
+    ref = params.refine
     weak = [(side, kind, v) for side, cloud in (('source', src), ('target', tgt))
             for kind, ratio, v in weak_motions(cloud.points, cloud.normals)
-            if ratio < acc.min_constraint]
+            if ratio < params.min_constraint]
     if not weak:
         return 0.0, ''
     points = src.points
@@ -113,10 +141,11 @@ def slide_test(src, tgt, T: np.ndarray, config,
     def icp(T0):
         return icp_refine(src.icp, tgt.icp, T0, ref)[0]
 
-    shift = 2.0 / 3.0 * ref.max_correspondence_distance
+    shift = params.shift
     home = icp(np.asarray(T, np.float64))
     moved = transform_points(home, points)              # the source in the target frame
-    _, sq = tgt.icp.tree.batch_knn_search(np.ascontiguousarray(moved), 1, num_threads=2)
+    _, sq = tgt.icp.tree.batch_knn_search(np.ascontiguousarray(moved), 1,
+                                          num_threads=params.num_threads)
     if np.mean(sq[:, 0] < (1e-4 * shift) ** 2) > 0.5:
         return 1.0, 'copy'
     worst, which, tried = 0.0, '', []

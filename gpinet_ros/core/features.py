@@ -1,7 +1,9 @@
-"""Front end: downsampled cloud, normals and FPFH descriptors for a keypoint budget."""
+"""Front end: downsampled cloud, normals, FPFH descriptors for a keypoint budget, and the
+sensor's view of the cloud (its range image)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -60,7 +62,7 @@ class CloudFeatures:
         if len(todo):
             # np.take, not fancy indexing: a fifth of the time on these gathers
             p, n = np.take(self.points, todo, axis=0), np.take(self.normals, todo, axis=0)
-            idx, sq = self.icp.tree.batch_knn_search(p, 8, num_threads=2)
+            idx, sq = self.icp.tree.batch_knn_search(p, 8, num_threads=self.icp.num_threads)
             heights = np.einsum('rki,ri->rk', np.take(self.points, idx.astype(np.int64), axis=0),
                                 n)                     # the neighbours' along the normal
             off_plane = np.abs(heights - np.einsum('ri,ri->r', p, n)[:, None]).sum(1)
@@ -69,15 +71,36 @@ class CloudFeatures:
         return known[rows] > 0
 
     def range_image(self, bin_deg: float) -> np.ndarray:
-        """The cloud's coarse range image (verification.range_image), built on first use and
-        kept with the cloud: the free-space test of every pose against this cloud as the
-        target reads it (odometry builds it ahead, OdometryEstimator.prepare_next)."""
-        from .verification import range_image
-
+        """The cloud's coarse range image (range_image), built on first use and kept with the
+        cloud: the free-space test of every pose against this cloud as the target reads it
+        (odometry builds it ahead, OdometryEstimator.prepare_next)."""
         images = self.__dict__.setdefault('_range_images', {})
         if bin_deg not in images:
             images[bin_deg] = range_image(self.points, bin_deg)
         return images[bin_deg]
+
+
+def range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(bin index, range) of points around their frame's origin, bins of bin_deg x bin_deg
+    in azimuth and elevation."""
+    r = np.sqrt(np.einsum('ij,ij->i', p, p))
+    az = np.degrees(np.arctan2(p[:, 1], p[:, 0])) + 180.0
+    el = np.degrees(np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1.0, 1.0))) + 90.0
+    cols = int(math.ceil(360.0 / bin_deg))
+    b = (np.minimum(el // bin_deg, 180.0 / bin_deg - 1) * cols
+         + np.minimum(az // bin_deg, cols - 1)).astype(np.int64)
+    return b, r
+
+
+def range_image(points: np.ndarray, bin_deg: float) -> np.ndarray:
+    """Coarse range image of a cloud around its sensor origin: the minimum range per
+    bin_deg x bin_deg bin (inf where the sensor saw nothing), flattened. The sensor model of
+    the free-space test (core/verification.py): a scan or depth fragment is seen from its
+    frame's origin, so nothing lies between the origin and the nearest surface it saw."""
+    b, r = range_bins(points, bin_deg)
+    image = np.full(int(math.ceil(360.0 / bin_deg) * math.ceil(180.0 / bin_deg)), np.inf)
+    np.minimum.at(image, b, r)
+    return image
 
 
 _CACHED = ('constraint', '_structure', '_range_images')   # same cloud, same values

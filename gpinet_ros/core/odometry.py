@@ -325,13 +325,10 @@ class OdometryEstimator:
 
     def _verify(self, src: CloudFeatures, T: np.ndarray, timings: dict, key: str,
                 points: int = 0):
-        from .verification import verify
+        from .verification import verify, verify_params
 
-        cfg = self.config
-        if points:                              # a cheaper sample for the tracked scans
-            cfg = dataclasses.replace(cfg, acceptance=dataclasses.replace(
-                cfg.acceptance, max_verify_points=points))
-        ver = verify(src, self._previous, T, cfg)
+        # points: a cheaper sample for the tracked scans
+        ver = verify(src, self._previous, T, verify_params(self.config, max_points=points))
         timings[key] = timings.get(key, 0.0) + ver.time_ms
         return ver
 

@@ -11,6 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
+# Radii that scale with the voxel grid, in voxels: a stage that looks at a neighbourhood of the
+# downsampled cloud sees the same number of points whatever the profile's metric scale.
+FPFH_RADIUS_VOXELS = 5.0        # FPFH support: a patch wide enough for a stable histogram
+OVERLAP_RADIUS_VOXELS = 2.0     # verification partner: a voxel's quantisation on either side
+
+
 @dataclass(frozen=True)
 class Profile:
     name: str
@@ -20,13 +26,32 @@ class Profile:
     sigma_d: float              # m, length scale of the spatial compatibility
     max_rotation_deg: float     # success: RE strictly below (GPI-Net / PointDSC protocol)
     max_translation_m: float    # success: TE strictly below
+    icp_distance_voxels: float  # ICP matching distance: the error ICP is trusted to correct
+
+    def voxels(self, n: float) -> float:
+        """n voxels in metres (to the micrometre, so that 3 x 0.05 reads 0.15)."""
+        return round(n * self.voxel_size, 6)
+
+    @property
+    def fpfh_radius(self) -> float:
+        return self.voxels(FPFH_RADIUS_VOXELS)
+
+    @property
+    def overlap_radius(self) -> float:
+        return self.voxels(OVERLAP_RADIUS_VOXELS)
+
+    @property
+    def icp_distance(self) -> float:
+        return self.voxels(self.icp_distance_voxels)
 
 
 _REGISTRY = {p.name: p for p in (
     Profile('indoor', 'RGB-D fragments (3DMatch-like)', voxel_size=0.05,
-            inlier_threshold=0.10, sigma_d=0.10, max_rotation_deg=15.0, max_translation_m=0.30),
+            inlier_threshold=0.10, sigma_d=0.10, max_rotation_deg=15.0, max_translation_m=0.30,
+            icp_distance_voxels=3.0),
     Profile('outdoor', 'spinning LiDAR (KITTI-like)', voxel_size=0.5,
-            inlier_threshold=0.60, sigma_d=0.60, max_rotation_deg=5.0, max_translation_m=0.60),
+            inlier_threshold=0.60, sigma_d=0.60, max_rotation_deg=5.0, max_translation_m=0.60,
+            icp_distance_voxels=2.0),
 )}
 
 PROFILES = tuple(_REGISTRY)

@@ -28,6 +28,7 @@ class ICPCloud:
 
     cloud: Any                  # small_gicp.PointCloud with normals + covariances
     tree: Any                   # small_gicp.KdTree over `cloud`
+    num_threads: int            # threads of its searches (refine.num_threads, 0 resolved)
     voxel_maps: dict = field(default_factory=dict)  # resolution -> GaussianVoxelMap (VGICP)
 
     def voxel_map(self, resolution: float):
@@ -42,7 +43,7 @@ class ICPCloud:
         return self.voxel_maps[resolution]
 
 
-def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int = 2) -> ICPCloud:
+def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int) -> ICPCloud:
     """The ICPCloud (normals + covariances, KD-tree) of an already downsampled cloud;
     num_threads: refine.num_threads (0 = all cores)."""
     import small_gicp
@@ -53,7 +54,7 @@ def icp_cloud(xyz: np.ndarray, num_neighbors: int, num_threads: int = 2) -> ICPC
     tree = small_gicp.KdTree(cloud, num_threads=num_threads)
     small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=num_neighbors,
                                             num_threads=num_threads)
-    return ICPCloud(cloud, tree)
+    return ICPCloud(cloud, tree, num_threads)
 
 
 def icp_align(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,

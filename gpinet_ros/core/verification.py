@@ -7,41 +7,107 @@ noise scale, the pairs sit tight (most well inside the radius), their normals ag
 source point lies in space the target sensor saw through (free space). Under a wrong pose the
 chance partners spread out over the radius, normals disagree, and structures land in free
 space. These measurements go into a small logistic model whose coefficients are fitted
-offline on labelled pairs (benchmarks/fit_verification.py) and stored below as constants.
+offline on labelled pairs (`python -m benchmarks.fit_verification`, which writes
+weights/verification_<profile>.json with what it was fitted on); load_model reads and checks
+that file when a pipeline starts.
 
 Everything runs on the clouds and small_gicp KD-trees that the front end already built
 (CloudFeatures.icp), on a fixed-stride subsample of at most acceptance.max_verify_points
-points per direction.
+points per direction. verify reads plain parameters (VerifyParams), built from the config once
+by verify_params.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
 from .config import GPINetConfig
-from .degeneracy import slide_test
-from .features import CloudFeatures
+from .degeneracy import slide_params, slide_test, SlideParams
+from .features import CloudFeatures, range_bins
 from .geometry import invert, transform_points
 from .refine import worker_threads
 
-# Logistic model: confidence = sigmoid(b0 + sum_i b_i * x_i), x from model_inputs().
-# Fitted by `python benchmarks/fit_verification.py` on the calibration pairs (never on the test
-# pairs); rerun it and paste its output here when the measurements change. The measurements
-# move together (a tight fit has agreeing normals and tight structure points), so single weights
-# can come out negative with the others positive: judge the model by its calibration on pairs it
-# was not fitted on (`python benchmarks/heldout_calibration.py`), not weight by weight.
+# The logistic model: confidence = sigmoid(intercept + sum_i weights_i * x_i), x from
+# model_inputs(). The measurements move together (a tight fit has agreeing normals and tight
+# structure points), so single weights can come out negative with the others positive: judge
+# the model by its calibration on pairs it was not fitted on
+# (`python -m benchmarks.heldout_calibration`), not weight by weight.
+# A source point is in the target's free space only when it lies this many overlap radii (plus
+# 5% of the range) in front of the surface the target sensor saw: surface noise, the voxel grid
+# and a small pose error stay within that, a wrong pose's structures do not.
+FREE_SPACE_MARGIN_RADII = 2.0
 FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_violation',
                  'structure_tight_share')
-COEFFICIENTS = {   # (b0, then one per FEATURE_NAMES entry)
-    # 106 poses (32 correct) of the indoor calib split
-    'indoor': (-9.738, 4.335, 3.695, 1.316, -1.595, 6.775),
-    # 327 poses (170 correct) of the outdoor calib split
-    'outdoor': (-12.139, 7.051, 5.345, -1.307, -5.230, 9.550),
-}
+
+
+@dataclass(frozen=True)
+class VerificationModel:
+    """The fitted logistic model of one profile (weights/verification_<profile>.json)."""
+
+    profile: str
+    intercept: float
+    weights: tuple[float, ...]      # one per FEATURE_NAMES entry
+    fitted_on: dict = field(default_factory=dict, compare=False)   # splits, poses, correct
+    date: str = ''
+    command: str = ''
+
+    def confidence(self, m: dict) -> float:
+        z = self.intercept + float(np.dot(self.weights, model_inputs(m)))
+        return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
+
+    def to_json(self) -> str:
+        return json.dumps({'profile': self.profile, 'feature_names': list(FEATURE_NAMES),
+                           'intercept': self.intercept, 'weights': list(self.weights),
+                           'fitted_on': self.fitted_on, 'date': self.date,
+                           'command': self.command}, indent=2) + '\n'
+
+
+def load_model(path: str | Path, profile: str) -> VerificationModel:
+    """The model in `path`, checked: the profile asked for, FEATURE_NAMES in order, one
+    finite weight per feature and a finite intercept; ValueError naming the problem."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f'{path}: cannot read the verification model ({exc.strerror})') from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'{path}: not a JSON verification model ({exc})') from None
+    if not isinstance(data, dict):
+        raise ValueError(f'{path}: expected a JSON object')
+    if data.get('profile') != profile:
+        raise ValueError(f'{path}: model of profile {data.get("profile")!r}, not {profile!r}')
+    if tuple(data.get('feature_names') or ()) != FEATURE_NAMES:
+        raise ValueError(f'{path}: feature_names {data.get("feature_names")!r} are not '
+                         f'{list(FEATURE_NAMES)} (refit with benchmarks.fit_verification)')
+    weights, intercept = data.get('weights'), data.get('intercept')
+    numbers = [intercept] + (list(weights) if isinstance(weights, list) else [])
+    if (not isinstance(weights, list) or len(weights) != len(FEATURE_NAMES)
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and math.isfinite(v) for v in numbers)):
+        raise ValueError(f'{path}: intercept and {len(FEATURE_NAMES)} weights must be finite '
+                         f'numbers, got {intercept!r} and {weights!r}')
+    return VerificationModel(profile, float(intercept), tuple(float(v) for v in weights),
+                             dict(data.get('fitted_on') or {}), str(data.get('date', '')),
+                             str(data.get('command', '')))
+
+
+def model_path(profile: str) -> Path:
+    """The shipped model file of a profile (weights/verification_<profile>.json)."""
+    from .resources import share_path
+
+    return share_path('weights', f'verification_{profile}.json')
+
+
+@lru_cache(maxsize=None)
+def shipped_model(profile: str) -> VerificationModel:
+    return load_model(model_path(profile), profile)
 
 
 @dataclass(frozen=True)
@@ -88,34 +154,13 @@ def _direction(cloud: CloudFeatures, T: np.ndarray, other: CloudFeatures, rows: 
             's_matched': int(structure.sum()), 's_tight': int((structure & tight).sum())}
 
 
-def _range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """(bin index, range) of points around their frame's origin, bins of bin_deg x bin_deg
-    in azimuth and elevation."""
-    r = np.sqrt(np.einsum('ij,ij->i', p, p))
-    az = np.degrees(np.arctan2(p[:, 1], p[:, 0])) + 180.0
-    el = np.degrees(np.arcsin(np.clip(p[:, 2] / np.maximum(r, 1e-9), -1.0, 1.0))) + 90.0
-    cols = int(math.ceil(360.0 / bin_deg))
-    b = (np.minimum(el // bin_deg, 180.0 / bin_deg - 1) * cols
-         + np.minimum(az // bin_deg, cols - 1)).astype(np.int64)
-    return b, r
-
-
-def range_image(points: np.ndarray, bin_deg: float) -> np.ndarray:
-    """Coarse range image of a cloud around its sensor origin: the minimum range per
-    bin_deg x bin_deg bin (inf where the sensor saw nothing), flattened."""
-    b, r = _range_bins(points, bin_deg)
-    image = np.full(int(math.ceil(360.0 / bin_deg) * math.ceil(180.0 / bin_deg)), np.inf)
-    np.minimum.at(image, b, r)
-    return image
-
-
 def free_space_violation(src_in_tgt: np.ndarray, image: np.ndarray, bin_deg: float,
                          margin: float) -> tuple[float, int]:
     """Share of source points (already in the target frame) that lie in front of the nearest
     surface the target sensor saw in their direction (`image`: the target's range_image at
     bin_deg), by more than `margin` plus 5% of the range. Returns (share, number of source
     points in occupied bins)."""
-    b_s, r_s = _range_bins(src_in_tgt, bin_deg)
+    b_s, r_s = range_bins(src_in_tgt, bin_deg)
     seen = image[b_s]
     occupied = np.isfinite(seen)
     tested = int(occupied.sum())
@@ -132,18 +177,15 @@ def model_inputs(m: dict) -> np.ndarray:
                      m['structure_tight_share']])
 
 
-def confidence_from(m: dict, profile: str) -> float:
-    b = COEFFICIENTS[profile]
-    z = b[0] + float(np.dot(b[1:], model_inputs(m)))
-    return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
-
-
 def fits_as_tightly(rival: Verification, chosen: Verification, z: float) -> bool:
     """Whether the rival pose's pairs are about as tight as the chosen pose's: its
     tight_share is not below the chosen one's by more than z standard errors of the
     difference (each share a binomial proportion over its `matched` pairs). A rival without
-    measurements (pre-filtered) counts as tight: the caller judges it by confidence alone."""
+    measurements (pre-filtered) counts as tight: the caller judges it by confidence alone, as
+    every rival is judged with z infinite."""
     a, b = rival.measurements, chosen.measurements
+    if math.isinf(z):
+        return True
     if not a or not b or not a.get('matched') or not b.get('matched'):
         return True
     gap, se = tightness_gap(a, b)
@@ -157,8 +199,85 @@ def tightness_gap(rival: dict, chosen: dict) -> tuple[float, float]:
     return tb - ta, math.sqrt(ta * (1 - ta) / rival['matched'] + tb * (1 - tb) / chosen['matched'])
 
 
+@dataclass(frozen=True)
+class VerifyParams:
+    """What verify reads, from the config (verify_params)."""
+
+    model: VerificationModel
+    overlap_radius: float           # acceptance.*
+    max_points: int
+    free_space: bool
+    free_space_bin_deg: float
+    max_free_space: float
+    min_confidence: float
+    min_constraint: float
+    max_slide: float
+    slide: SlideParams | None       # None: no slide test (max_slide 0 or refine.icp 'none')
+    num_threads: int                # small_gicp threads (refine.num_threads, 0 resolved)
+
+
+def verify_params(config: GPINetConfig, max_points: int = 0) -> VerifyParams:
+    """The config's verification parameters and the profile's shipped model (loaded and
+    checked once per process); max_points > 0 replaces acceptance.max_verify_points (a
+    cheaper sample, as odometry's tracking takes)."""
+    acc = config.acceptance
+    slide = (slide_params(config) if acc.max_slide > 0 and config.refine.icp != 'none'
+             else None)
+    return VerifyParams(shipped_model(config.profile), acc.overlap_radius,
+                        max_points or acc.max_verify_points, acc.free_space,
+                        acc.free_space_bin_deg, acc.max_free_space, acc.min_confidence,
+                        acc.min_constraint, acc.max_slide, slide,
+                        worker_threads(config.refine.num_threads))
+
+
+def degeneracy(constraint: float, p: VerifyParams, slide: tuple[float, str] | None) -> str:
+    """Why a pose is degenerate, or '': the geometry (the smaller constraint score, reported
+    rounded to 4 places) is under acceptance.min_constraint and the slide test, when it ran
+    (slide: its (share left, motion)), does not bring ICP back along the weak motions. A
+    copy's shared sampling locks ICP, so the slide test cannot clear it."""
+    if round(constraint, 4) >= p.min_constraint:
+        return ''
+    text = (f'degenerate geometry (constraint {constraint:.3f} < '
+            f'acceptance.min_constraint {p.min_constraint}')
+    if slide is not None:
+        left, which = slide
+        if which == 'copy':
+            text += '; the source repeats the target\'s sampling, so the slide test cannot tell'
+        elif left < p.max_slide:
+            return ''
+        else:
+            text += (f', and ICP started {p.slide.shift:.2f} m off along the {which} does not '
+                     f'come back: {left:.2f} of the offset left >= acceptance.max_slide '
+                     f'{p.max_slide}')
+    return text + ': plane, line or corridor)'
+
+
+def refusals(confidence: float, m: dict, p: VerifyParams,
+             degenerate: str = '') -> list[tuple[str, str]]:
+    """[(rule, reason)] of a measured pose, empty when it is accepted: degenerate (the
+    degeneracy text, when given), 'free space' (more of the source in the target's free space
+    than acceptance.max_free_space), 'confidence' (under acceptance.min_confidence). m: the
+    reported (rounded) measurements."""
+    out = [('degenerate', degenerate)] if degenerate else []
+    if m['free_space_violation'] > p.max_free_space:
+        out.append(('free space', f'free-space violation {m["free_space_violation"]:.3f} > '
+                    f'acceptance.max_free_space {p.max_free_space} (source points where '
+                    'the target sensor saw empty space)'))
+    if confidence < p.min_confidence:
+        out.append(('confidence', f'confidence {confidence:.3f} < acceptance.min_confidence '
+                    f'{p.min_confidence} (overlap {m["overlap_src"]:.2f}/'
+                    f'{m["overlap_tgt"]:.2f}, tight {m["tight_share"]:.2f}, rmse '
+                    f'{m["rmse"]:.3f} m, normals {m["normal_agreement"]:.2f}, free-space '
+                    f'violation {m["free_space_violation"]:.3f})'))
+    return out
+
+
+def _rounded(m: dict) -> dict:
+    return {k: round(float(v), 4) for k, v in m.items()}
+
+
 def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
-           config: GPINetConfig) -> Verification:
+           p: VerifyParams) -> Verification:
     """Judge T_target_source (maps src points into tgt's frame) on the dense clouds.
 
     measurements: overlap_src / overlap_tgt (share of each cloud's sample with a partner within
@@ -177,14 +296,13 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     time, part of time_ms).
     """
     t0 = time.perf_counter()
-    acc = config.acceptance
     T = np.asarray(T_target_source, dtype=np.float64)
     if not np.isfinite(T).all():
         return Verification(0.0, False, 'transform is not finite', {},
                             1e3 * (time.perf_counter() - t0))
-    radius, threads = acc.overlap_radius, worker_threads(config.refine.num_threads)
-    rows_s = _stride_sample(len(src.points), acc.max_verify_points)
-    rows_t = _stride_sample(len(tgt.points), acc.max_verify_points)
+    radius, threads = p.overlap_radius, p.num_threads
+    rows_s = _stride_sample(len(src.points), p.max_points)
+    rows_t = _stride_sample(len(tgt.points), p.max_points)
     T_inv = invert(T)
     # np.take, not fancy indexing, for the gathers of this module: several times faster
     moved_s = transform_points(T, np.take(src.points, rows_s, axis=0))   # free space's too
@@ -206,45 +324,21 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
         'constraint': float(min(src.constraint, tgt.constraint)),
         'matched': float(matched),
     }
-    if acc.free_space:
-        share, _ = free_space_violation(moved_s, tgt.range_image(acc.free_space_bin_deg),
-                                        acc.free_space_bin_deg, 2.0 * radius)
+    if p.free_space:
+        share, _ = free_space_violation(moved_s, tgt.range_image(p.free_space_bin_deg),
+                                        p.free_space_bin_deg, FREE_SPACE_MARGIN_RADII * radius)
         m['free_space_violation'] = share
-    conf = confidence_from(m, config.profile)
-    degenerate = ''
-    if round(m['constraint'], 4) < acc.min_constraint:     # the reported (rounded) values
-        degenerate = (f'degenerate geometry (constraint {m["constraint"]:.3f} < '
-                      f'acceptance.min_constraint {acc.min_constraint}')
-        rest_ok = (conf >= acc.min_confidence
-                   and round(m['free_space_violation'], 4) <= acc.max_free_space)
-        if acc.max_slide > 0 and config.refine.icp != 'none' and rest_ok:
-            # near the gate only: does the geometry pin the pose down along its weak motions?
-            shift = 2.0 / 3.0 * config.refine.max_correspondence_distance
-            t_slide = time.perf_counter()
-            left, which = slide_test(src, tgt, T, config, stop_at=acc.max_slide)
-            m['slide_left'] = left
-            m['slide_ms'] = 1e3 * (time.perf_counter() - t_slide)
-            if which == 'copy':
-                degenerate += ('; the source repeats the target\'s sampling, so the slide '
-                               'test cannot tell')
-            elif left < acc.max_slide:
-                degenerate = ''
-            else:
-                degenerate += (f', and ICP started {shift:.2f} m off along the {which} '
-                               f'does not come back: {left:.2f} of the offset left >= '
-                               f'acceptance.max_slide {acc.max_slide}')
-        degenerate += ': plane, line or corridor)' if degenerate else ''
-    m = {k: round(float(v), 4) for k, v in m.items()}
-    reasons = [degenerate] if degenerate else []
-    if m['free_space_violation'] > acc.max_free_space:
-        reasons.append(f'free-space violation {m["free_space_violation"]:.3f} > '
-                       f'acceptance.max_free_space {acc.max_free_space} (source points where '
-                       'the target sensor saw empty space)')
-    if conf < acc.min_confidence:
-        reasons.append(f'confidence {conf:.3f} < acceptance.min_confidence '
-                       f'{acc.min_confidence} (overlap {m["overlap_src"]:.2f}/'
-                       f'{m["overlap_tgt"]:.2f}, tight {m["tight_share"]:.2f}, rmse '
-                       f'{m["rmse"]:.3f} m, normals {m["normal_agreement"]:.2f}, free-space '
-                       f'violation {m["free_space_violation"]:.3f})')
-    return Verification(round(conf, 4), not reasons, '; '.join(reasons), m,
+    conf = p.model.confidence(m)
+    slide = None
+    if (round(m['constraint'], 4) < p.min_constraint and p.slide is not None
+            and not refusals(conf, _rounded(m), p)):
+        # near the gate only: does the geometry pin the pose down along its weak motions?
+        t_slide = time.perf_counter()
+        slide = slide_test(src, tgt, T, p.slide, stop_at=p.max_slide)
+        m['slide_left'] = slide[0]
+        m['slide_ms'] = 1e3 * (time.perf_counter() - t_slide)
+    degenerate = degeneracy(m['constraint'], p, slide)
+    m = _rounded(m)
+    reasons = refusals(conf, m, p, degenerate)
+    return Verification(round(conf, 4), not reasons, '; '.join(r for _, r in reasons), m,
                         1e3 * (time.perf_counter() - t0))

@@ -27,6 +27,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -400,3 +401,9 @@ def _make_data(args: argparse.Namespace) -> int:
 
 if __name__ == '__main__':
     raise SystemExit(main())
+
+
+def collate(items: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
+    """A batch of dataset items: corr, labels and T stacked as float32 tensors."""
+    return {k: torch.stack([torch.as_tensor(it[k], dtype=torch.float32) for it in items])
+            for k in ('corr', 'labels', 'T')}

@@ -76,7 +76,7 @@ def card_from_checkpoint(checkpoint: Path, out: Path, extra: list[str] | None = 
     """The card of a run still in progress (or stopped), from its checkpoint.pt alone."""
     from .checkpoint import read_checkpoint
     from .config import TrainConfig
-    from .trainer import Trainer, _State
+    from .run_state import run_meta, RunState
     from ..core.config import dataclass_from_dict
 
     ck = read_checkpoint(checkpoint)
@@ -84,9 +84,9 @@ def card_from_checkpoint(checkpoint: Path, out: Path, extra: list[str] | None = 
     known = {f.name for f in TrainConfig.__dataclass_fields__.values()}
     cfg = dataclass_from_dict(TrainConfig, {k: v for k, v in ck['train_config'].items()
                                             if k in known}, 'train')
-    known = set(_State.__dataclass_fields__)
-    state = _State(**{k: v for k, v in ck['state'].items() if k in known})
-    meta = Trainer._meta_of(cfg, state, train_samples=None, val_samples=None)
+    known = set(RunState.__dataclass_fields__)
+    state = RunState(**{k: v for k, v in ck['state'].items() if k in known})
+    meta = run_meta(cfg, state, train_samples=None, val_samples=None)
     lines = ([f'> {note}', ''] if note else []) + list(extra or [])
     write_model_card(out, model_cfg, cfg, state, Path(checkpoint), meta, lines)
 

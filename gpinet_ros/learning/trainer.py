@@ -8,13 +8,11 @@ format) and, at the end, gpinet_<profile>.pt plus MODEL_CARD.md.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 import torch
@@ -23,7 +21,9 @@ from ..core.model import GPINet, ModelConfig, save_weights
 from ..core.model.weights import load_model_into
 from .checkpoint import read_checkpoint, save_checkpoint, seed_everything, set_rng_state
 from .config import TrainConfig, dump_config, one_line
+from .data import collate
 from .losses import gpinet_loss
+from .run_state import RunState, run_meta
 from .validation import validate
 
 log = logging.getLogger('gpinet_ros.train')
@@ -85,11 +85,6 @@ def build_hard_set(cfg: TrainConfig) -> Any:
     return judged_split(path, cfg.profile)
 
 
-def collate(items: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
-    return {k: torch.stack([torch.as_tensor(it[k], dtype=torch.float32) for it in items])
-            for k in ('corr', 'labels', 'T')}
-
-
 def _datasets_of(dataset: Any) -> list[Any]:
     return [d for d in (dataset, getattr(dataset, 'dataset', None)) if d is not None]
 
@@ -135,34 +130,7 @@ def _signature(val_set: Any) -> str:
     return f'{len(val_set)}:{float(torch.as_tensor(val_set[0]["corr"]).double().sum()):.6g}'
 
 
-def data_description(path: str) -> dict[str, Any]:
-    """What a cache folder's meta.json says (generator, hard share, front end), if any."""
-    meta = Path(path) / 'meta.json'
-    try:
-        return json.loads(meta.read_text())
-    except (OSError, ValueError):
-        return {}
-
-
 # --- the loop --------------------------------------------------------------------------------
-
-@dataclass
-class _State:
-    epoch: int = 0
-    step_in_epoch: int = 0
-    global_step: int = 0
-    skipped_steps: int = 0
-    elapsed_s: float = 0.0
-    samples_seen: int = 0
-    best_score: float = -math.inf
-    best_epoch: int = -1
-    best_metrics: dict | None = None
-    history: list | None = None
-    val_signature: str = ''
-    best_steps: int = 0              # global_step / samples_seen / minutes when the kept
-    best_samples_seen: int = 0       # weights were saved (the weights' own training amount)
-    best_minutes: float = 0.0
-
 
 class Trainer:
     """One training run in `out_dir`; `run()` trains (or resumes) and returns the final summary."""
@@ -187,7 +155,7 @@ class Trainer:
         if len(self.train_set) < cfg.batch_size:
             raise ValueError(f'training set has {len(self.train_set)} samples, fewer than one '
                              f'batch ({cfg.batch_size})')
-        self.state = _State(history=[], val_signature=_signature(self._selection_set()))
+        self.state = RunState(history=[], val_signature=_signature(self._selection_set()))
         self.best_state: dict | None = None
         self.stop_requested = False                  # set by request_stop (signal handlers)
         self._handler = _file_logger(self.out / 'train.log')
@@ -231,8 +199,8 @@ class Trainer:
                              f'{", ".join(stored.diff(self.model_cfg))}')
         self.model.load_state_dict(ck['model'])
         self.opt.load_state_dict(ck['optimizer'])
-        known = {f.name for f in dataclasses.fields(_State)}
-        self.state = _State(**{k: v for k, v in ck['state'].items() if k in known})
+        known = {f.name for f in dataclasses.fields(RunState)}
+        self.state = RunState(**{k: v for k, v in ck['state'].items() if k in known})
         self.best_state = ck['best_state']
         signature = _signature(self._selection_set())
         if self.state.val_signature != signature:   # other val data: old figures don't compare
@@ -364,35 +332,7 @@ class Trainer:
                          self.out / 'best.pt', self._meta())
 
     def _meta(self) -> dict[str, Any]:
-        return self._meta_of(self.cfg, self.state, len(self.train_set),
-                             len(self.val_set or []))
-
-    @staticmethod
-    def _meta_of(cfg: TrainConfig, s: _State, train_samples: int | None,
-                 val_samples: int | None) -> dict[str, Any]:
-        """Weights metadata of the epoch whose weights are kept: epochs_done is the number of
-        completed epochs behind them, steps/samples_seen/minutes likewise; front_end is what
-        the training cache was built with (its meta.json), else the profile's."""
-        from ..core.config import profile_config
-        from ..core.model.weights import front_end_of
-
-        kept = s.best_epoch > 0
-        data = data_description(cfg.data_dir or f'cache/{cfg.profile}/train')
-        recorded = data.get('front_end') or {}
-        front_end = {k: recorded.get(k, v)
-                     for k, v in front_end_of(profile_config(cfg.profile)).items()}
-        return {'profile': cfg.profile,
-                'epochs_done': s.best_epoch if kept else s.epoch,
-                'steps': s.best_steps if kept else s.global_step,
-                'samples_seen': s.best_samples_seen if kept else s.samples_seen,
-                'minutes': s.best_minutes if kept else round(s.elapsed_s / 60, 2),
-                'front_end': front_end,
-                'data': {k: data.get(k) for k in ('generator', 'hard_share', 'num_pairs')},
-                'init_weights': cfg.init_weights,
-                'train_samples': train_samples if train_samples is not None
-                else data.get('num_pairs'), 'val_samples': val_samples,
-                'num_correspondences': cfg.num_correspondences,
-                'val': s.best_metrics or {}, 'train_config': dataclasses.asdict(cfg)}
+        return run_meta(self.cfg, self.state, len(self.train_set), len(self.val_set or []))
 
     def _finish(self, seconds: float) -> dict[str, Any]:
         from .model_card import write_model_card

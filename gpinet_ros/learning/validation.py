@@ -33,7 +33,7 @@ def pair_rows(scorer, dataset: Any, profile: str, max_samples: int, nsm=None,
     from ..core.pipeline import estimate_pose
     from ..core.profiles import success_thresholds
     from ..evaluation.metrics import pair_metrics
-    from .trainer import collate
+    from .data import collate
 
     nsm = nsm or nsm_config(profile, getattr(scorer, 'config', None))
     re_max, te_max = success_thresholds(profile)
@@ -75,7 +75,7 @@ def binned(rows: Sequence[dict[str, Any]], bins: Sequence[tuple]) -> list[tuple[
 def validate(model, dataset: Any, cfg) -> dict[str, float]:
     """Registration recall and inlier IP/IR/F1 on held-out samples, plus the mean loss."""
     from .losses import gpinet_loss
-    from .trainer import collate
+    from .data import collate
 
     device = next(model.parameters()).device
     model.eval()

@@ -424,7 +424,7 @@ def labelled_pairs(profile: str, split: str,
 # --- labelled candidate poses (what the verifier is fitted and judged on) -----------------------
 
 @dataclass
-class Candidate:
+class JudgedPose:
     pair: str
     category: str
     source: str                     # 'hypothesis' (NSM, refined), 'truth+icp', 'perturbed'
@@ -465,12 +465,12 @@ def observable(reg, src, tgt, T_true: np.ndarray) -> tuple[bool, float]:
 
 
 def candidates(reg, pair: LabelledPair, rng: np.random.Generator, hypotheses: int = 6,
-               perturbations: int = 4, features=None) -> list[Candidate]:
+               perturbations: int = 4, features=None) -> list[JudgedPose]:
     """Poses the verifier must judge on one pair, each refined like the pipeline's: the best
     distinct NSM hypotheses, the truth after ICP, and the truth perturbed far enough to be
     wrong, then ICP (a wrong local minimum). Labelled by the success thresholds."""
     from ..core.correspondences import correspondence_xyz, match_features
-    from ..core.pipeline import distinct_order, estimate_pose, refine_hypothesis
+    from ..core.hypotheses import distinct_order, estimate_pose, refine_hypothesis
     from ..core.verification import verify
 
     cfg = reg.config
@@ -496,8 +496,8 @@ def candidates(reg, pair: LabelledPair, rng: np.random.Generator, hypotheses: in
     out = []
     for source, T in poses:
         T_icp, _ = reg._icp(src, tgt, T)
-        v = verify(src, tgt, T_icp, cfg)
-        out.append(Candidate(pair.name, pair.category, source, v.measurements,
-                             is_correct(T_icp, T_true, eff.distinct_deg, eff.distinct_m),
-                             v.confidence, T_icp))
+        v = verify(src, tgt, T_icp, reg.verify_params)
+        out.append(JudgedPose(pair.name, pair.category, source, v.measurements,
+                              is_correct(T_icp, T_true, eff.distinct_deg, eff.distinct_m),
+                              v.confidence, T_icp))
     return out

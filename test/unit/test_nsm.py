@@ -7,7 +7,7 @@ from gpinet_ros.core.geometry import (make_transform, pose_errors, rotation_abou
                                       transform_points)
 from gpinet_ros.core.nsm import (pairwise_distance, select_seeds, spatial_compatibility,
                                  spectral_scores)
-from gpinet_ros.core.pipeline import estimate_pose
+from gpinet_ros.core.hypotheses import estimate_pose
 
 
 def structured_correspondences(rng, n=1000, inlier_ratio=0.05, group=30, noise=0.01):

@@ -139,7 +139,8 @@ def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(outdoor, 
 
 def test_free_space_from_a_cached_range_image_equals_the_direct_one(kitti_scans, rng):
     from gpinet_ros.core.features import prepare_cloud
-    from gpinet_ros.core.verification import free_space_violation, range_image
+    from gpinet_ros.core.features import range_image
+    from gpinet_ros.core.verification import free_space_violation
 
     cfg = profile_config('outdoor')
     tgt = prepare_cloud(kitti_scans[0][1], cfg)

@@ -10,10 +10,13 @@ import pytest
 from types import SimpleNamespace
 
 from gpinet_ros.core.config import profile_config, with_overrides
-from gpinet_ros.core.degeneracy import slide_test
+from gpinet_ros.core.decision import (Attempt, Candidate, decide, decision_params, promote,
+                                      should_doubt)
+from gpinet_ros.core.degeneracy import slide_params, slide_test
 from gpinet_ros.core.geometry import axis_angle_matrix, make_transform
-from gpinet_ros.core.pipeline import _Attempt, _Candidate, Registrator
-from gpinet_ros.core.verification import fits_as_tightly, Verification, verify
+from gpinet_ros.core.pipeline import Registrator
+from gpinet_ros.core.verification import (fits_as_tightly, load_model, shipped_model,
+                                          Verification, verify, verify_params)
 from gpinet_ros.learning import verification_sets as sets
 from shapes import DEGENERATE
 
@@ -26,7 +29,7 @@ def kitti_features(outdoor, kitti_scans):
 
 def test_verify_interface_and_truth(outdoor, kitti_features):
     feats, ref = kitti_features
-    v = verify(feats[1], feats[0], ref['1_to_0'], outdoor.config)
+    v = verify(feats[1], feats[0], ref['1_to_0'], outdoor.verify_params)
     assert isinstance(v, Verification) and v.accepted and v.reason == ''
     assert 0.9 < v.confidence <= 1.0
     for key in ('overlap_src', 'overlap_tgt', 'rmse', 'normal_agreement',
@@ -43,7 +46,7 @@ def test_verify_rejects_a_wrong_pose_after_icp(outdoor, kitti_features, yaw_deg)
     R = make_transform(axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.radians(yaw_deg)),
                        np.array([2.0, -1.0, 0.0]))
     T, _ = outdoor._icp(feats[2], feats[0], R @ ref['1_to_0'] @ ref['2_to_1'])
-    v = verify(feats[2], feats[0], T, outdoor.config)
+    v = verify(feats[2], feats[0], T, outdoor.verify_params)
     assert not v.accepted and v.confidence < 0.2, v
     assert 'confidence' in v.reason and 'overlap' in v.reason
 
@@ -214,7 +217,7 @@ def test_slide_test_vetoes_only_geometry_that_lets_the_pose_slide(indoor, box, p
     tgt = indoor.features(tgt)
     acc = indoor.config.acceptance
     assert max(src.constraint, tgt.constraint) < 0.2 * acc.min_constraint
-    v = verify(src, tgt, T, indoor.config)
+    v = verify(src, tgt, T, indoor.verify_params)
     assert v.confidence >= acc.min_confidence          # so that the slide test runs
     left = v.measurements['slide_left']
     if pinned:
@@ -224,7 +227,7 @@ def test_slide_test_vetoes_only_geometry_that_lets_the_pose_slide(indoor, box, p
         assert 'degenerate geometry (constraint' in v.reason and 'come back' in v.reason
     # the old rule (max_slide 0): the constraint score alone vetoes both
     old = with_overrides(indoor.config, {'acceptance.max_slide': 0.0})
-    v0 = verify(src, tgt, T, old)
+    v0 = verify(src, tgt, T, verify_params(old))
     assert not v0.accepted and 'slide_left' not in v0.measurements
 
 
@@ -236,7 +239,7 @@ def test_slide_test_proves_nothing_on_a_copy(indoor):
     src = indoor.features(cloud + np.array([0.3, 0.1, 0.0]))
     tgt = indoor.features(cloud)
     T = make_transform(np.eye(3), np.array([-0.3, -0.1, 0.0]))
-    assert slide_test(src, tgt, T, indoor.config) == (1.0, 'copy')
+    assert slide_test(src, tgt, T, slide_params(indoor.config)) == (1.0, 'copy')
 
 
 def _verified(conf, tight, matched=3000):
@@ -268,15 +271,19 @@ def test_ambiguity_needs_a_rival_about_as_confident_and_as_tight(indoor, rival_c
     clouds = SimpleNamespace(constraint=0.3)
 
     def candidate(v, t):
-        return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
-                          np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
+        return Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
+                         np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
 
     chosen = candidate(_verified(0.9, 0.93), 0.0)
     rival = candidate(_verified(rival_conf, rival_tight), 1.0)
-    best = _Attempt('first', clouds, clouds, chosen.corr, None, chosen)
+    verdict = decide(chosen, [rival], decision_params(indoor.config), constraint=0.3)
+    assert verdict.accepted is not ambiguous, verdict
+    assert (verdict.rule == 'ambiguous') is ambiguous
+    assert verdict.text.startswith('ambiguous: ' if ambiguous else 'ok (confidence 0.900')
+    # the pipeline's result carries the same verdict
+    best = Attempt('first', clouds, clouds, chosen.corr, None, chosen)
     res = indoor._result(best, [best], [rival], {})
-    assert res.success is not ambiguous, res.message
-    assert ('ambiguous' in res.message) is ambiguous
+    assert res.success is verdict.accepted and res.message == f'nsm+icp: {verdict.text}'
 
 
 @pytest.mark.parametrize('chosen_conf,rival_conf,ambiguous', [
@@ -293,12 +300,12 @@ def test_ambiguity_rule(indoor, chosen_conf, rival_conf, ambiguous):
     clouds = SimpleNamespace(constraint=0.3)
 
     def candidate(v, t):
-        return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
-                          np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
+        return Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
+                         np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, '')
 
     chosen = candidate(_verified(chosen_conf, 0.93), 0.0)
     rival = candidate(_verified(rival_conf, 0.93), 1.0)
-    best = _Attempt('first', clouds, clouds, chosen.corr, None, chosen)
+    best = Attempt('first', clouds, clouds, chosen.corr, None, chosen)
     res = indoor._result(best, [best], [rival], {})
     assert res.success is not ambiguous, res.message
     assert ('ambiguous' in res.message) is ambiguous
@@ -331,18 +338,18 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
                                support=np.array([10]), agreement=1.0)
 
     def candidate(conf, t, tight=0.93):
-        return _Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
-                          np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
-                          _verified(conf, tight), '')
+        return Candidate(make_transform(np.eye(3), np.array([t, 0.0, 0.0])),
+                         np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
+                         _verified(conf, tight), '')
 
-    first = _Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate(0.0),
-                     candidate(0.85, 0.0))
+    first = Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate(0.0),
+                    candidate(0.85, 0.0))
     searched = []
 
     def escalate(step, src, tgt):
         searched.append(step)
-        return _Attempt(step, src, tgt, first.corr, estimate(seeds_m),
-                        candidate(found_conf, found_m, found_tight))
+        return Attempt(step, src, tgt, first.corr, estimate(seeds_m),
+                       candidate(found_conf, found_m, found_tight))
 
     reg._attempt = lambda *args, **kw: first
     reg._rivals = lambda *args, **kw: []            # no runner-up comes near
@@ -381,11 +388,11 @@ def test_sure_pose_with_a_close_runner_up_is_checked_against_it(indoor, support,
                                support=np.array(support), agreement=1.0)
 
     def candidate(T, conf, tight):
-        return _Candidate(T, np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
-                          _verified(conf, tight), '')
+        return Candidate(T, np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
+                         _verified(conf, tight), '')
 
-    first = _Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate,
-                     candidate(first_T, 0.98, old_tight))
+    first = Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate,
+                    candidate(first_T, 0.98, old_tight))
     consulted = []
 
     def rivals(attempt, count, far=False, tries=None):
@@ -420,7 +427,7 @@ def test_same_mode_hypotheses_are_not_rivals():
     """A hypothesis resting mostly on the chosen pose's inliers is that pose from another seed
     (left out of score_gap and of the rival check); one on other correspondences is a rival,
     however the supports compare."""
-    from gpinet_ros.core.pipeline import same_mode, score_gap
+    from gpinet_ros.core.hypotheses import same_mode, score_gap
 
     rng = np.random.default_rng(5)
     src = rng.uniform(-3, 3, (300, 3))
@@ -438,21 +445,19 @@ def test_same_mode_hypotheses_are_not_rivals():
     assert same_mode(corr, nearby, chosen_mask, 0.5, 0.5)
     assert not same_mode(corr, nearby, chosen_mask, 0.5, 0.0)          # 0 turns it off
     assert not same_mode(corr, rival, chosen_mask, 0.5, 0.5)
-    eff = SimpleNamespace(distinct_deg=15.0, distinct_m=0.3, same_mode_share=0.5)
     est = SimpleNamespace(hypotheses=np.stack([chosen, nearby, rival]),
                           support=np.array([100, 95, 60]))
-    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == pytest.approx(0.4)
-    eff.same_mode_share = 0.0                    # as before: the nearby seed counts
-    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == pytest.approx(0.05)
+    assert score_gap(est, corr, chosen, chosen_mask, 15.0, 0.3, 0.5, 0.5) == pytest.approx(0.4)
+    # same_mode_share 0, as before: the nearby seed counts
+    assert score_gap(est, corr, chosen, chosen_mask, 15.0, 0.3, 0.0, 0.5) == pytest.approx(0.05)
     est.support = np.array([100, 95, 0])
-    eff.same_mode_share = 0.5
-    assert score_gap(est, corr, chosen, chosen_mask, eff, 0.5) == 1.0   # no other mode
+    assert score_gap(est, corr, chosen, chosen_mask, 15.0, 0.3, 0.5, 0.5) == 1.0  # no other
 
 
 def test_distinct_mask_and_order_agree_with_the_pairwise_check():
     """The vectorised distinct_mask is `distinct` for every pose (a non-finite one too), and
     distinct_order keeps exactly the hypotheses the pairwise rule keeps (finite ones)."""
-    from gpinet_ros.core.pipeline import distinct, distinct_mask, distinct_order
+    from gpinet_ros.core.hypotheses import distinct, distinct_mask, distinct_order
 
     rng = np.random.default_rng(3)
     hyps = np.tile(np.eye(4), (120, 1, 1))
@@ -472,3 +477,79 @@ def test_distinct_mask_and_order_agree_with_the_pairwise_check():
         if support[i] > 0 and all(distinct(hyps[i], hyps[j], 15.0, 0.3) for j in kept):
             kept.append(int(i))
     assert distinct_order(hyps, support, 15.0, 0.3) == kept
+
+
+def _pose_at(x, conf, tight=0.93, prefilter=''):
+    v = _verified(conf, tight) if not prefilter else Verification(0.0, False, 'pre-filter', {})
+    return Candidate(make_transform(np.eye(3), np.array([x, 0.0, 0.0])),
+                     np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp', v, prefilter)
+
+
+def test_decide_states_the_rules_with_their_reasons(indoor):
+    """decide, the one place a verdict is formed: a sure pose stands against a close rival
+    unless contested; an unsure pose the wider search does not reproduce is refused; no pose,
+    a pre-filtered pose and one on degenerate clouds say why."""
+    p = decision_params(indoor.config)
+    sure, close = _pose_at(0.0, 0.98), _pose_at(1.0, 0.97)
+    assert decide(sure, [close], p).accepted
+    contested = decide(sure, [close], p, contested=True)
+    assert not contested.accepted and contested.rule == 'ambiguous'
+    assert '1.00 m away' in contested.text
+    assert decide(sure, [_pose_at(0.05, 0.97)], p, contested=True).accepted   # not distinct
+    unsure = _pose_at(0.0, 0.85)
+    far_search = SimpleNamespace(hypotheses=make_transform(np.eye(3), np.array([3.0, 0, 0]))[None])
+    doubt = Attempt('keypoints', None, None, None, far_search, None)
+    missing = decide(unsure, [], p, doubt=doubt)
+    assert missing.rule == 'not reproduced' and 'none of the 1 hypotheses' in missing.text
+    near_search = SimpleNamespace(hypotheses=np.eye(4)[None])
+    assert decide(unsure, [], p, doubt=Attempt('keypoints', None, None, None, near_search,
+                                               None)).accepted
+    assert decide(None, [], p, why='only 2 correspondences').text == 'only 2 correspondences'
+    filtered = _pose_at(0.0, 0.0, prefilter='3 inliers < acceptance.min_inliers 5')
+    assert decide(filtered, [], p).text == '3 inliers < acceptance.min_inliers 5'
+    old = decision_params(with_overrides(indoor.config, {'acceptance.max_slide': 0.0}))
+    flat = decide(filtered, [], old, constraint=0.001)
+    assert flat.rule == 'degenerate' and flat.text.startswith('degenerate geometry (constraint '
+                                                              '0.001')
+
+
+def test_promotion_and_doubt_rules(indoor):
+    p = decision_params(indoor.config)
+    first = Attempt('first', None, None, None, None, _pose_at(0.0, 0.90, tight=0.90))
+    tighter = _pose_at(1.0, 0.97, tight=0.95)
+    best, rivals, promoted = promote(first, [tighter], p)
+    assert promoted and best.chosen.transform[0, 3] == 1.0
+    assert 'promoted over the first choice (confidence 0.900)' in best.chosen.origin
+    assert [c.origin for c in rivals] == ['the first choice']
+    assert not promote(first, [_pose_at(1.0, 0.97, tight=0.80)], p)[2]      # looser
+    assert should_doubt(first.chosen, [], p)
+    assert not should_doubt(first.chosen, [_pose_at(1.0, 0.85)], p)          # ambiguous first
+    assert not should_doubt(_pose_at(0.0, 0.98), [], p)                      # sure
+
+
+def test_verification_model_file_is_checked(tmp_path):
+    """The shipped model files load with what they were fitted on; a file with the wrong
+    features, a non-finite weight, another profile or broken JSON is refused by name."""
+    import json
+
+    for profile in ('indoor', 'outdoor'):
+        model = shipped_model(profile)
+        assert len(model.weights) == 5 and model.fitted_on['splits'] == ['calib']
+        assert model.date and 'fit_verification' in model.command
+    good = json.loads(shipped_model('indoor').to_json())
+    bad = {'names.json': dict(good, feature_names=['overlap', 'tight_share']),
+           'nan.json': dict(good, weights=[1.0, float('nan'), 1.0, 1.0, 1.0]),
+           'short.json': dict(good, weights=[1.0, 1.0]),
+           'text.json': dict(good, intercept='-9.7'),
+           'profile.json': dict(good, profile='outdoor')}
+    for name, data in bad.items():
+        (tmp_path / name).write_text(json.dumps(data))
+        with pytest.raises(ValueError, match=name):
+            load_model(tmp_path / name, 'indoor')
+    (tmp_path / 'broken.json').write_text('{"profile": ')
+    with pytest.raises(ValueError, match='not a JSON verification model'):
+        load_model(tmp_path / 'broken.json', 'indoor')
+    with pytest.raises(ValueError, match='cannot read'):
+        load_model(tmp_path / 'missing.json', 'indoor')
+    (tmp_path / 'good.json').write_text(json.dumps(good))
+    assert load_model(tmp_path / 'good.json', 'indoor') == shipped_model('indoor')
