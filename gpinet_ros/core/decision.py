@@ -120,6 +120,11 @@ class Verdict:
     text: str       # the reason, with its numbers
 
 
+def confidence(cand: Candidate) -> float:
+    """The sort key of candidates: their verification's confidence."""
+    return cand.confidence
+
+
 def prefilter(mask: np.ndarray, agreement: float, p: DecisionParams) -> str:
     """Why a pose fails the inlier pre-filters ('' when it passes): cheap tests that spare
     the verification poses with too little FPFH support to be right."""
@@ -165,7 +170,7 @@ def rival_of(cand: Candidate, rivals: list[Candidate], p: DecisionParams) -> Can
     close = [c for c in distinct_from(cand, rivals, p)
              if c.confidence > v.confidence - p.ambiguity_margin
              and fits_as_tightly(c.verification, v, p.ambiguity_tight_z)]
-    return max(close, key=lambda c: c.confidence) if close else None
+    return max(close, key=confidence) if close else None
 
 
 def should_doubt(cand: Candidate | None, rivals: list[Candidate], p: DecisionParams) -> bool:
@@ -185,7 +190,7 @@ def promote(best: Attempt, rivals: list[Candidate],
               and fits_as_tightly(c.verification, chosen.verification, p.ambiguity_tight_z)]
     if not better:
         return best, rivals, False
-    winner = max(better, key=lambda c: c.confidence)
+    winner = max(better, key=confidence)
     old = dataclasses.replace(chosen, origin='the first choice')
     rest = [c for c in rivals if c is not winner] + [old]
     winner = dataclasses.replace(winner, origin=(

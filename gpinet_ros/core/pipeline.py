@@ -22,7 +22,7 @@ from .features import CloudFeatures, compute_features, with_keypoints
 from .geometry import inlier_labels
 from .hypotheses import (distinct, distinct_order, estimate_pose, InlierScorer, load_scorer,
                          refine_hypothesis, same_mode, score_gap)
-from .refine import beyond_correction, icp_align
+from .refine import icp_within_correction
 from .result import Hypothesis, RegistrationResult
 from .verification import Verification, verify, verify_params
 
@@ -100,7 +100,7 @@ class Registrator:
                     rivals = self._rivals(first, max(eff.rivals, eff.top_k - 1))
                     won = [c for c in rivals if c.accepted]
                     trial = Attempt('rivals', src, tgt, first.corr, first.estimate,
-                                    max(won, key=_conf) if won else None)
+                                    max(won, key=rules.confidence) if won else None)
                 else:
                     trial = self._escalate(step, src, tgt)
                 timings[f'escalate_{step}'] = 1e3 * (time.perf_counter() - t0)
@@ -110,7 +110,7 @@ class Registrator:
                     break
             if not best.ok:              # nothing verified: report the most confident try
                 tried = [a for a in attempts if a.chosen is not None]
-                best = max(tried, key=lambda a: _conf(a.chosen)) if tried else first
+                best = max(tried, key=lambda a: a.chosen.confidence) if tried else first
         unsure = rules.is_unsure(best.chosen, p)
         # (score_gap costs 1-4 ms: once per chosen pose, again only when a promotion changes it)
         gap = self._score_gap(best)
@@ -299,17 +299,7 @@ class Registrator:
 
     def _icp_far(self, src: CloudFeatures, tgt: CloudFeatures,
                  T: np.ndarray) -> tuple[np.ndarray, str, np.ndarray | None]:
-        """(pose, note, far): ICP's pose within refine.max_correction_*, else the estimate
-        itself and ICP's pose as `far` (None when ICP stayed within them or failed)."""
-        ref = self.config.refine
-        if ref.icp == 'none':
-            return T, 'no icp', None
-        T_icp = icp_align(src.icp, tgt.icp, T, ref)
-        if T_icp is None:
-            return T, 'icp rejected', None
-        if beyond_correction(T_icp, T, ref):
-            return T, 'icp rejected', T_icp
-        return T_icp, 'icp', None
+        return icp_within_correction(src.icp, tgt.icp, T, self.config.refine)
 
     def _result(self, best: Attempt, attempts: list[Attempt], rivals: list[Candidate],
                 timings: dict, doubt: Attempt | None = None, contested: bool = False,
@@ -323,7 +313,8 @@ class Registrator:
         constraint = min(best.src.constraint, best.tgt.constraint)
         cand = best.chosen
         verdict = decide(cand, rivals, self.rules, constraint=constraint, contested=contested,
-                         doubt=doubt, why=best.why or first_reason(attempts))
+                         doubt=doubt, why=best.why or next(
+                             (a.why for a in attempts if a.why), 'no estimate'))
         if cand is None:
             corr = best.corr if best.corr is not None else np.zeros((0, 6), np.float32)
             return RegistrationResult(np.eye(4), False, f'{self.method}{trail}: {verdict.text}',
@@ -338,18 +329,10 @@ class Registrator:
             conf_gap = v.confidence - max(c.verification.confidence for c in others)
         if eff.top_k > 1:
             pool = ([cand] if verdict.accepted else []) + sorted(
-                (c for c in others if c.accepted), key=_conf, reverse=True)
+                (c for c in others if c.accepted), key=rules.confidence, reverse=True)
             alternatives = tuple(Hypothesis(c.transform, int(c.mask.sum()), c.verification)
                                  for c in pool[:eff.top_k])
         return RegistrationResult(cand.transform, verdict.accepted,
                                   f'{self.method}+{cand.note}{trail}: {verdict.text}',
                                   cand.corr, cand.mask, cand.agreement, constraint, self.method,
                                   timings, v, gap, conf_gap, alternatives, names)
-
-
-def _conf(cand: Candidate) -> float:
-    return cand.confidence
-
-
-def first_reason(attempts: list[Attempt]) -> str:
-    return next((a.why for a in attempts if a.why), 'no estimate')

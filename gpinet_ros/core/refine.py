@@ -98,3 +98,18 @@ def icp_refine(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
     if T is None or beyond_correction(T, T_init, config):
         return T_init, False
     return T, True
+
+
+def icp_within_correction(src_cloud: ICPCloud, tgt_cloud: ICPCloud, T_init: np.ndarray,
+                          config: RefineConfig) -> tuple[np.ndarray, str, np.ndarray | None]:
+    """(pose, note, far): ICP's pose when it stays within max_correction_*, else T_init
+    itself with ICP's pose as `far` (None when ICP stayed within them or did not converge);
+    note 'icp', 'icp rejected' or 'no icp' (config.icp 'none')."""
+    if config.icp == 'none':
+        return T_init, 'no icp', None
+    T = icp_align(src_cloud, tgt_cloud, T_init, config)
+    if T is None:
+        return T_init, 'icp rejected', None
+    if beyond_correction(T, T_init, config):
+        return T_init, 'icp rejected', T
+    return T, 'icp', None
