@@ -48,16 +48,16 @@ TODAY = {'indoor': {'acceptance.min_inliers': 12, 'acceptance.min_inlier_ratio':
 def today_registrator(profile: str) -> Registrator:
     """The decision as it was: inlier pre-filters + degeneracy, no confidence, no effort."""
     return Registrator(with_overrides(profile_config(profile), dict(
-        TODAY[profile], **{'acceptance.min_confidence': 0.0, 'effort.time_budget_ms': 0.0,
+        TODAY[profile], **{'acceptance.min_confidence': 0.0, 'effort.max_attempts': 0,
                            'effort.sure_confidence': 0.0, 'effort.rival_gap': 0.0})))
 
 
 def run_profile(profile: str, log, split: str = 'test', judge_poses: bool = True,
-                time_budget_ms: float | None = None,
+                max_time_ms: float | None = None,
                 overrides: dict | None = None) -> tuple[dict, list]:
     cfg = with_overrides(profile_config(profile), overrides or {})
-    if time_budget_ms is not None:
-        cfg = with_overrides(cfg, {'effort.time_budget_ms': time_budget_ms})
+    if max_time_ms is not None:
+        cfg = with_overrides(cfg, {'effort.max_time_ms': max_time_ms})
     reg, old = Registrator(cfg), today_registrator(profile)
     eff = reg.config.effort
     rng = np.random.default_rng(1)
@@ -199,11 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--profiles', default='indoor,outdoor')
     p.add_argument('--split', default='test', choices=('test', 'fresh', 'calib', 'calib_extra'),
                    help='calib and calib_extra: the splits the model and rules were fitted on')
-    p.add_argument('--time-budget-ms', type=float, default=None,
-                   help="override effort.time_budget_ms (wall time): on a machine slowed by "
-                   "other jobs the default budget ends the escalation earlier than on a quiet "
-                   "one, so the decisions depend on the load; a larger budget lets the steps "
-                   "run that a quiet machine runs")
+    p.add_argument('--max-time-ms', '--time-budget-ms', dest='max_time_ms', type=float,
+                   default=None, help='override effort.max_time_ms, the wall-clock cap of the '
+                   'escalation (the budget itself counts attempts, effort.max_attempts)')
     p.add_argument('--plot', default='results/verification_calibration.png',
                    help="calibration plot of all judged poses ('' = judge only the "
                    "pipeline's result per pair, no plot: faster)")
@@ -214,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'{profile}:', file=sys.stderr)
         rows[profile], samples[profile] = run_profile(
             profile, lambda m: print(m, file=sys.stderr, flush=True), args.split,
-            bool(args.plot), args.time_budget_ms, parse_sets(args.set))
+            bool(args.plot), args.max_time_ms, parse_sets(args.set))
     cols = [('pairs', 'pairs'), ('positives', 'pos'), ('accepted_correct', 'acc-ok'),
             ('accepted_wrong', 'acc-bad'), ('rejected_correct', 'rej-ok'),
             ('rejected_correct_degenerate', 'rej-ok degen'), ('unobservable', 'unobs'),

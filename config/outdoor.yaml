@@ -75,7 +75,8 @@
       max_free_space: 0.06
       free_space_bin_deg: 1.0
     effort:
-      time_budget_ms: 1500.0
+      max_attempts: 5
+      max_time_ms: 120000.0
       rivals: 3
       keypoints: 5000
       max_seeds: 300

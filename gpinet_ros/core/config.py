@@ -159,11 +159,16 @@ class AcceptanceConfig:
 @dataclass(frozen=True)
 class EffortConfig:
     """Adaptive effort: when the first attempt does not verify, try harder (in this order,
-    stopping at the first attempt that verifies) within a time budget."""
+    stopping at the first attempt that verifies) within a budget of work, so that the same
+    pair gets the same decision on a quiet and on a busy machine; wall-clock time only caps."""
 
-    time_budget_ms: float = _param(2000.0, 'no new attempt starts after this much time on '
-                                           'the pair (ms); 0 = first attempt only',
-                                   0.0, 600_000.0)
+    max_attempts: int = _param(5, 'escalation attempts after the first at most (the steps '
+                                  'rivals, mutual, seeds, keypoints, scorer, in this order); '
+                                  '0 = first attempt only', 0, 10)
+    max_time_ms: float = _param(120_000.0, 'wall-clock cap (ms): no new escalation attempt '
+                                           'starts after this much time on the pair, and the '
+                                           'message says so; a safety net, not the budget',
+                                1.0, 3_600_000.0)
     rivals: int = _param(3, 'distinct runner-up hypotheses refined and verified before new '
                             'matching is tried', 0, 100)
     keypoints: int = _param(5000, 'keypoint budget of the escalated attempt; 0 = skip',
@@ -343,7 +348,7 @@ def profile_config(profile: str) -> GPINetConfig:
                                         max_free_space=0.06),
             # no outdoor pose was sure and wrong on any split: the contest (4 of 113 sure LiDAR
             # pairs at 0.25, results/rival_modes.txt) is insurance, at the gap indoor first used
-            effort=EffortConfig(time_budget_ms=1500.0, max_seeds=300,
+            effort=EffortConfig(max_seeds=300,
                                 distinct_deg=OUTDOOR.max_rotation_deg,
                                 distinct_m=OUTDOOR.max_translation_m, rival_gap=0.25),
         )

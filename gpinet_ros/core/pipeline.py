@@ -66,9 +66,11 @@ class Registrator:
         its stage times are left out of this one's timings.
 
         Adaptive effort: when the first attempt does not verify, the escalation steps
-        (effort.*) run in order until one verifies or effort.time_budget_ms is spent; the
-        timings carry escalate_<step> for each one that ran. Then the decision rules
-        (core/decision.py) say which rivals to verify, and decide gives the verdict.
+        (effort.*) run in order until one verifies or effort.max_attempts have run; the
+        timings carry escalate_<step> for each one that ran. The budget counts attempts, not
+        time, so the decision does not depend on the machine's load; effort.max_time_ms only
+        caps a runaway escalation (the message says what it left out). Then the decision
+        rules (core/decision.py) say which rivals to verify, and decide gives the verdict.
         """
         t_start = time.perf_counter()
         timings = {f'src_{k}': v for k, v in src.timings_ms.items()}
@@ -81,6 +83,7 @@ class Registrator:
         best = first
         need_rivals = eff.top_k > 1
         rivals: list[Candidate] = []
+        capped = ''
         degenerate = min(src.constraint, tgt.constraint) < self.config.acceptance.min_constraint
         if not first.ok and prior is not None and first.corr is not None:
             t0 = time.perf_counter()
@@ -90,8 +93,15 @@ class Registrator:
                 best = Attempt('prior', src, tgt, first.corr, first.estimate, cand)
                 attempts.append(best)
         elif not first.ok and not degenerate:
-            for step in self._escalation_steps():
-                if 1e3 * (time.perf_counter() - t_start) > eff.time_budget_ms:
+            steps = self._escalation_steps()
+            for k, step in enumerate(steps):
+                spent = 1e3 * (time.perf_counter() - t_start)
+                if len(attempts) > eff.max_attempts:
+                    break
+                if spent > eff.max_time_ms:
+                    capped = (f'; escalation stopped by the wall-clock cap after {spent:.0f} ms '
+                              f'(effort.max_time_ms {eff.max_time_ms:g}), not run: '
+                              f'{",".join(steps[k:])}')
                     break
                 if step == 'rivals' and not rules.has_rivals(first, p):
                     continue
@@ -129,8 +139,8 @@ class Registrator:
                 contested, gap = True, self._score_gap(best)
         if (rules.should_doubt(best.chosen, rivals, p) and 'keypoints' in self._escalation_steps()
                 and 'keypoints' not in (a.name for a in attempts)):
-            # Like the runner-ups, this judges a pose already found, so time_budget_ms does
-            # not skip it (a budget spent on a loaded machine would wave unsure poses through).
+            # Like the runner-ups, this judges a pose already found, so neither
+            # effort.max_attempts nor the wall-clock cap skips it.
             t0 = time.perf_counter()
             doubt = self._escalate('keypoints', src, tgt)
             timings['doubt_keypoints'] = 1e3 * (time.perf_counter() - t0)
@@ -142,7 +152,7 @@ class Registrator:
             best, rivals, promoted = rules.promote(best, rivals, p)
             if promoted:
                 contested, doubt, gap = True, None, self._score_gap(best)
-        return self._result(best, attempts, rivals, timings, doubt, contested, gap)
+        return self._result(best, attempts, rivals, timings, doubt, contested, gap, capped)
 
     # --- private steps ------------------------------------------------------------------------
     def _escalation_steps(self) -> list[str]:
@@ -303,10 +313,11 @@ class Registrator:
 
     def _result(self, best: Attempt, attempts: list[Attempt], rivals: list[Candidate],
                 timings: dict, doubt: Attempt | None = None, contested: bool = False,
-                gap: float | None = None) -> RegistrationResult:
+                gap: float | None = None, capped: str = '') -> RegistrationResult:
         """The result of the chosen attempt with decide's verdict. doubt: the wider search
         that checked the chosen pose; contested: it must beat its rivals even when sure; gap:
-        its score_gap when the caller has it (computed here otherwise)."""
+        its score_gap when the caller has it (computed here otherwise); capped: what the
+        wall-clock cap left out, appended to the message."""
         timings = dict(timings, total=sum(timings.values()))
         names = tuple(a.name for a in attempts)
         trail = f' [{",".join(names[1:])}]' if len(names) > 1 else ''
@@ -317,7 +328,8 @@ class Registrator:
                              (a.why for a in attempts if a.why), 'no estimate'))
         if cand is None:
             corr = best.corr if best.corr is not None else np.zeros((0, 6), np.float32)
-            return RegistrationResult(np.eye(4), False, f'{self.method}{trail}: {verdict.text}',
+            return RegistrationResult(np.eye(4), False,
+                                      f'{self.method}{trail}: {verdict.text}{capped}',
                                       corr, np.zeros(len(corr), bool), 0.0, constraint,
                                       self.method, timings, attempts=names)
         v, eff = cand.verification, self.config.effort
@@ -333,6 +345,6 @@ class Registrator:
             alternatives = tuple(Hypothesis(c.transform, int(c.mask.sum()), c.verification)
                                  for c in pool[:eff.top_k])
         return RegistrationResult(cand.transform, verdict.accepted,
-                                  f'{self.method}+{cand.note}{trail}: {verdict.text}',
+                                  f'{self.method}+{cand.note}{trail}: {verdict.text}{capped}',
                                   cand.corr, cand.mask, cand.agreement, constraint, self.method,
                                   timings, v, gap, conf_gap, alternatives, names)

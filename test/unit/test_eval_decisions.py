@@ -49,7 +49,7 @@ def test_pipeline_method_flag_on_a_positive_and_a_no_overlap_pair(tmp_path, caps
     (tmp_path / 'p.json').write_text(json.dumps(items))
     out = tmp_path / 'r.json'
     rc = E.main(['--pairs', str(tmp_path / 'p.json'), '--methods', 'pipeline,nsm',
-                 '--set', 'effort.time_budget_ms=300', '--json', str(out), '--no-progress'])
+                 '--set', 'effort.max_attempts=1', '--json', str(out), '--no-progress'])
     assert rc == 0
     report = json.loads(out.read_text())
     d = report['summary']['pipeline']['decisions']

@@ -81,9 +81,9 @@ def _subset(profile, names):
 ])
 def test_flag_accepts_no_wrong_pose_on_held_out_pairs(profile, names):
     """Every accepted pose is correct and >= 95% of the correct poses are accepted, on a fixed
-    subset of the test split (budget cut for CI: escalation stops after 400 ms). The whole
+    subset of the test split (budget cut for CI: two escalation attempts at most). The whole
     split, with the correct poses it rejects, is benchmarks/bench_verification.py's table."""
-    cfg = with_overrides(profile_config(profile), {'effort.time_budget_ms': 400.0})
+    cfg = with_overrides(profile_config(profile), {'effort.max_attempts': 2})
     reg = Registrator(cfg)
     pairs = _subset(profile, names)
     assert len(pairs) == len(names), [p.name for p in pairs]
@@ -177,7 +177,7 @@ def test_flag_accepts_no_wrong_pose_on_the_fresh_split(profile, names):
     """The held-out 'fresh' split (nothing tuned on it), a subset fixed by rule (the first
     crops / rooms / far MulRan pairs and one no-overlap pair per kind): every accepted pose
     is correct. Recall on the whole split: bench_verification.py --split fresh."""
-    cfg = with_overrides(profile_config(profile), {'effort.time_budget_ms': 400.0})
+    cfg = with_overrides(profile_config(profile), {'effort.max_attempts': 2})
     reg = Registrator(cfg)
     pairs = list(sets.labelled_pairs(profile, 'fresh', names))
     assert len(pairs) == len(names), [p.name for p in pairs]
