@@ -92,3 +92,14 @@ def test_core_imports_neither_ros_nor_the_tools():
             bad = [t for t in targets if t.startswith(('gpinet_ros.ros', 'gpinet_ros.learning',
                                                        'gpinet_ros.evaluation'))]
             assert not bad, (name, bad)
+
+
+def test_verdicts_are_formed_in_decision_only():
+    """The verdict texts (and so the rules that choose them) have one home: core/decision.py;
+    the pipeline, odometry and the calibration tools call decide."""
+    phrases = ('ok (confidence', 'ambiguous: a distinct pose', 'not reproduced: none of')
+    for phrase in phrases:
+        homes = {p.relative_to(ROOT).as_posix()
+                 for folder in ('gpinet_ros', 'benchmarks') for p in (ROOT / folder).rglob('*.py')
+                 if phrase in p.read_text()}
+        assert homes == {'gpinet_ros/core/decision.py'}, (phrase, homes)
