@@ -9,9 +9,8 @@ import sys
 
 import numpy as np
 
-from gpinet_ros.core import cli
+from gpinet_ros.core import cli, decision
 from gpinet_ros.core.io import read_points
-from gpinet_ros.core.pipeline import Registrator
 
 from shapes import plane
 
@@ -67,12 +66,12 @@ def test_degenerate_geometry(capsys, tmp_path):
 def test_ambiguous(capsys, monkeypatch):
     """A distinct rival that verifies as well as the chosen pose (a symmetric scene): the
     rival is the chosen pose shifted 2 m, so the real ambiguity rule refuses the pair."""
-    def rival_of(self, cand, rivals):
+    def rival_of(cand, rivals, params):
         T = cand.transform.copy()
         T[0, 3] += 2.0
         return dataclasses.replace(cand, transform=T, origin='a shifted copy')
 
-    monkeypatch.setattr(Registrator, '_rival_of', rival_of)
+    monkeypatch.setattr(decision, 'rival_of', rival_of)
     code, out, err = _register(capsys, *PAIR, '--set', 'effort.sure_confidence=1.0',
                                '--set', 'effort.doubt_unsure=false')
     _refused(code, out, err, 'ambiguous: a distinct pose (0 deg, 2.00 m away, a shifted copy)')
