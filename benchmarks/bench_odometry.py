@@ -1,32 +1,31 @@
-"""Odometry per-scan time and accuracy beside KISS-ICP and small_gicp, same scans, one run.
+"""Odometry per sensor class beside KISS-ICP, the same scans in one run, alternating.
 
-    python benchmarks/bench_odometry.py [--repeats 3] [--set NAME=VALUE]
-                                        [--fastdds-profile config/fastdds_large_messages.xml]
+    python -m benchmarks.bench_odometry [--sequences kitti,mulran,street16,corridor_solid,
+                                         room_solid,room_depth] [--set NAME=VALUE]
+                                        [--sweep NAME=V1,V2,...] [--node]
 
-1. KITTI clip (6 scans): register_node (odometry mode, config/odometry.yaml) in its own process,
-   the clip played into it over DDS one scan at a time; latency = publish -> odometry received
-   (the per-scan cost, not a queueing delay), with the path that served each scan (track /
-   global / recovered); KISS-ICP is timed on each scan right after the node's answer and its
-   /diagnostics, so both see the same machine load. Then, scan by scan in lockstep in this
-   process: core.odometry.OdometryEstimator (the library, same config), KISS-ICP
-   (frame-to-local-map, deskew off: the clip has no per-point times) and small_gicp GICP /
-   point-to-plane frame-to-frame (0.3 m voxels), and the library's per-stage times on tracked
-   scans beside the node's own (from its /diagnostics). The library's times are update() +
-   prepare_next(), the whole per-scan cost; the node runs prepare_next() after publishing the
-   pose, so its latency does not include it (KISS-ICP is timed after the node is done).
-   Errors: worst pair against the clip's reference poses (careful ICP, good to about 0.1 m; not
-   ground truth). The first scan of each run only sets the origin and is left out of the times.
-2. MulRan KAIST03, 21 keyframes (~1.2 m apart, 24 m): the library, KISS-ICP and small_gicp GICP
-   against the SLAM reference poses (pair j -> j-1 = inv(P_{j-1}) P_j; SC-A-LOAM's pose graph,
-   not ground truth); end drift = error of the last keyframe in the first one's frame, in % of
-   the reference path. No stamps are given (keyframes are not evenly timed).
-3. Perturbed clip streams (the kidnap tests' scenarios): scans skipped 0->2->5, a 2 s pause,
-   one scan rotated 90 deg about z; the library (with stamps) and KISS-ICP (which takes no
-   scan stamps) on each: a published pose is "wrong" when it is off the perturbed reference by
-   more than 0.5 deg / 0.15 m.
-
-Floors (issue 11, 2 cores): node median <= 50 ms end to end on the clip and <= 2x KISS-ICP's
-median in the same run; every node pair within 0.5 deg / 0.15 m of the reference.
+Per sequence, scan by scan in lockstep in this process: core.odometry.OdometryEstimator
+(update() + prepare_next(), the whole per-scan cost) and then KISS-ICP 1.3 with its defaults
+(deskew off: no sequence has per-point times) on the same scan, so that both see the same
+machine load. Sequences:
+- KITTI clip (6 scans, HDL-64, 10 Hz): reference poses from careful ICP (~0.1 m, not ground
+  truth); config/odometry.yaml.
+- MulRan KAIST03, 21 keyframes ~1.2 m apart (OS1-64): SC-A-LOAM's SLAM poses as reference;
+  no stamps (keyframes are not evenly timed); config/odometry.yaml.
+- synthetic, ground truth (gpinet_ros/learning/synthetic/sequences.py, seed 0): street16
+  (16-beam LiDAR, 9 m/s, 10 Hz; config/odometry.yaml), corridor_solid and room_solid
+  (solid-state rosette LiDAR, 70 deg field of view, 1.2 m/s, 2 Hz) and room_depth (depth
+  camera, 0.7 m/s, 10 Hz): the indoor profile (its voxels suit rooms; odometry.yaml's 0.5 m
+  voxels and 2 m minimum range leave a corridor scan with under 100 points).
+Columns: end drift = error of the last published pose in the first scan's frame, % of the
+reference path (and its rotation); worst step = largest error of a published step (between
+consecutive published scans) against the reference; failed = scans with nothing published
+(or an input error); paths = what served the scans; median / p90 ms per scan after the first;
+ratio = gpinet_ros median / KISS-ICP median on that sequence.
+Floors (issue 26): no failed scan, end drift no worse than KISS-ICP's, median <= 1.5x its.
+--sweep runs the table once per value of one field (e.g. odometry.local_map_scans=0,5,10,20).
+--node: issue 11's run of register_node over DDS on the KITTI clip with the perturbed-stream
+scenarios (node median <= 50 ms and <= 2x KISS-ICP, every pair within 0.5 deg / 0.15 m).
 """
 
 from __future__ import annotations
@@ -36,12 +35,11 @@ import json
 import os
 from pathlib import Path
 import sys
+from dataclasses import dataclass
 import time
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')     # as the node sets it (ros/node.py)
 MAX_RE, MAX_TE = 0.5, 0.15
 
@@ -271,37 +269,6 @@ def _clip(args, config, overrides, scans, refs) -> tuple[list[str], float, float
     return rows, med, kiss_med, node_ok, code
 
 
-def _mulran(config, repeats: int) -> list[str]:
-    from gpinet_ros.core.io import read_points
-    from gpinet_ros.core.resources import share_path
-
-    data = share_path('data', 'mulran_kaist03')
-    scans = [read_points(f) for f in sorted((data / 'scans').glob('*.pcd'))]
-    P = [np.vstack([np.array(line.split(), float).reshape(3, 4), [0, 0, 0, 1]])
-         for line in (data / 'slam_poses.txt').read_text().split('\n') if line.strip()]
-    refs = [np.linalg.inv(P[j - 1]) @ P[j] for j in range(1, len(P))]
-    rows = []
-    lib_times, lib_paths = [], []
-    for _ in range(repeats):
-        poses, t, p = _library(config, scans)
-        lib_times += t
-        lib_paths += p[1:]
-    errs = _pair_errors(poses, refs)
-    rows.append(_row('core.odometry library (odometry.yaml)', lib_times, _worst(errs),
-                     f'drift {_drift(poses, refs)}; {_counts(lib_paths)}'))
-    for name, fn in (('KISS-ICP 1.3 (frame-to-map)', _kiss_icp),
-                     ('small_gicp GICP frame-to-frame', lambda s: _small_gicp(s, 'GICP'))):
-        times = []
-        for _ in range(repeats):
-            poses, t = fn(scans)
-            times += t
-        errs = _pair_errors(poses, refs)
-        rows.append(_row(name, times, _worst(errs), f'drift {_drift(poses, refs)}'))
-    return [f'\nMulRan KAIST03, {len(scans)} keyframes x {repeats} runs; errors = worst pair '
-            'against the SLAM reference, drift = last keyframe in the first one\'s frame',
-            HEADER] + rows
-
-
 def _rot_z(deg: float) -> np.ndarray:
     from gpinet_ros.core.geometry import axis_angle_matrix, make_transform
 
@@ -348,18 +315,8 @@ def _perturbed(config, scans, ref: dict) -> list[str]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--repeats', type=int, default=3, help='plays of the clip (reset between)')
-    p.add_argument('--module', action='store_true', help='python -m node, not the colcon one')
-    p.add_argument('--log', default='')
-    p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                   help='node parameter, e.g. --set estimator.method=gpinet')
-    p.add_argument('--fastdds-profile', default='', metavar='XML',
-                   help='Fast DDS profiles file for the node and the player, e.g. '
-                        'config/fastdds_large_messages.xml (default: the middleware default)')
-    p.add_argument('--skip-mulran', action='store_true')
-    args = p.parse_args(argv)
+def node_report(args) -> int:
+    """Issue 11's floors: register_node on the KITTI clip over DDS, then perturbed streams."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if args.fastdds_profile:                # read when a participant is made: before rclpy.init
         for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
@@ -381,8 +338,6 @@ def main(argv: list[str] | None = None) -> int:
           'reference poses; paths = what served each scan')
     print(HEADER)
     print('\n'.join(rows))
-    if not args.skip_mulran:
-        print('\n'.join(_mulran(config, args.repeats)))
     print('\n'.join(_perturbed(config, scans, ref)))
     ratio = med / kiss
     print(f'\nfloors: node median {med:.0f} ms <= 50 ms: {"met" if med <= 50 else "NOT met"}; '
@@ -390,6 +345,209 @@ def main(argv: list[str] | None = None) -> int:
           f'{"met" if ratio <= 2 else "NOT met"}; every node pair within {MAX_RE} deg / '
           f'{MAX_TE} m: {"met" if node_ok else "NOT met"}; node exit code {code}')
     return 0 if code == 0 else 1
+
+
+# --- per-sensor table -----------------------------------------------------------------------
+
+
+@dataclass
+class Track:
+    """One sequence to run: scans, optional stamps, reference steps and the config source."""
+
+    name: str
+    sensor: str
+    scans: list
+    stamps: list | None
+    refs: list                  # refs[j - 1] = T_{j-1, j}, reference
+    config: str                 # a profile name or a YAML file
+    truth: str                  # 'ground truth' or what the reference is
+
+
+def load_tracks(names: list[str]) -> list[Track]:
+    from gpinet_ros.core.io import read_points
+    from gpinet_ros.core.resources import share_path
+    from gpinet_ros.learning.synthetic.sequences import make_sequence
+
+    odometry_yaml = str(share_path('config', 'odometry.yaml'))
+    out = []
+    for name in names:
+        if name == 'kitti':
+            data = share_path('data', 'kitti_clip')
+            scans = [read_points(f) for f in sorted((data / 'velodyne').glob('*.bin'))]
+            ref = json.loads((data / 'reference_poses.json').read_text())['pairs']
+            refs = [np.array(ref[f'{j}_to_{j - 1}']) for j in range(1, len(scans))]
+            out.append(Track('KITTI clip', 'HDL-64, 10 Hz', scans,
+                             [0.1 * i for i in range(len(scans))], refs, odometry_yaml,
+                             'ICP reference'))
+        elif name == 'mulran':
+            data = share_path('data', 'mulran_kaist03')
+            scans = [read_points(f) for f in sorted((data / 'scans').glob('*.pcd'))]
+            P = [np.vstack([np.array(line.split(), float).reshape(3, 4), [0, 0, 0, 1]])
+                 for line in (data / 'slam_poses.txt').read_text().split('\n') if line.strip()]
+            refs = [np.linalg.inv(P[j - 1]) @ P[j] for j in range(1, len(P))]
+            out.append(Track('MulRan KAIST03 keyframes', 'OS1-64, ~1.2 m apart', scans, None,
+                             refs, odometry_yaml, 'SLAM reference'))
+        else:
+            seq = make_sequence(name)
+            sensor = type(seq.sensor).__name__
+            config = odometry_yaml if seq.profile == 'outdoor' else seq.profile
+            out.append(Track(f'synthetic {name}', f'{sensor}, {1 / seq.period:g} Hz',
+                             seq.scans, seq.stamps, seq.relative(), config, 'ground truth'))
+    return out
+
+
+def _chain(refs: list, i: int, j: int) -> np.ndarray:
+    T = np.eye(4)
+    for k in range(i, j):
+        T = T @ refs[k]
+    return T
+
+
+def _score(poses: list, refs: list) -> dict:
+    """End drift and worst step of poses (None = not published) against the reference."""
+    from gpinet_ros.core.geometry import invert, pose_errors
+
+    got = [i for i, P in enumerate(poses) if P is not None]
+    worst = (0.0, 0.0)
+    for i, j in zip(got[:-1], got[1:]):
+        e = pose_errors(invert(poses[i]) @ poses[j], _chain(refs, i, j))
+        worst = (max(worst[0], e[0]), max(worst[1], e[1]))
+    last = got[-1] if got else 0
+    path = sum(np.linalg.norm(T[:3, 3]) for T in refs[:last])
+    if last == 0 or got[0] != 0:
+        return {'drift_pct': float('nan'), 'drift_deg': float('nan'), 'worst': worst,
+                'last': last}
+    re, te = pose_errors(invert(poses[0]) @ poses[last], _chain(refs, 0, last))
+    return {'drift_pct': 100 * te / max(path, 1e-9), 'drift_deg': re, 'worst': worst,
+            'last': last}
+
+
+def run_track(track: Track, overrides: dict) -> dict:
+    """gpinet_ros and KISS-ICP on each scan in turn: {'ours': ..., 'kiss': ...}."""
+    from kiss_icp.config import load_config as kiss_config
+    from kiss_icp.kiss_icp import KissICP
+
+    from gpinet_ros.core.config import load_config
+    from gpinet_ros.core.odometry import OdometryEstimator
+    from gpinet_ros.core.pipeline import Registrator
+
+    config = load_config(track.config, overrides)
+    odo = OdometryEstimator(Registrator(config))
+    kcfg = kiss_config(None)
+    kcfg.data.deskew = False
+    kiss = KissICP(kcfg)
+    ours = {'poses': [], 'times': [], 'paths': [], 'second': []}
+    theirs = {'poses': [], 'times': []}
+    for i, scan in enumerate(track.scans):
+        stamp = None if track.stamps is None else track.stamps[i]
+        t0 = time.perf_counter()
+        try:
+            step = odo.update(scan, stamp)
+            odo.prepare_next()
+            path, pose, second = step.path, step.pose if step.accepted else None, \
+                step.second_opinion
+        except ValueError:                  # an unusable scan (e.g. too few points): failed
+            path, pose, second = 'error', None, ''
+        t1 = time.perf_counter()
+        kiss.register_frame(scan, np.zeros(len(scan)))
+        t2 = time.perf_counter()
+        ours['poses'].append(pose)
+        ours['paths'].append(path)
+        ours['second'].append(second)
+        theirs['poses'].append(np.array(kiss.last_pose))
+        if i:
+            ours['times'].append(t1 - t0)
+            theirs['times'].append(t2 - t1)
+    return {'ours': dict(ours, **_score(ours['poses'], track.refs)),
+            'kiss': dict(theirs, **_score(theirs['poses'], track.refs))}
+
+
+TABLE_HEADER = (f'{"sequence":<26} {"method":<10} {"n":>4} {"failed":>6} {"drift %":>8} '
+                f'{"drift deg":>9} {"worst deg":>9} {"worst m":>8} {"med ms":>7} '
+                f'{"p90 ms":>7} {"ratio":>6}  paths')
+
+
+def table_rows(track: Track, res: dict) -> list[str]:
+    rows = []
+    kiss_med = 1e3 * float(np.median(res['kiss']['times']))
+    for method, key in (('gpinet_ros', 'ours'), ('KISS-ICP', 'kiss')):
+        r = res[key]
+        ms = 1e3 * np.asarray(r['times'])
+        paths = r.get('paths', [])[1:]
+        failed = sum(p in ('failed', 'error') for p in paths)
+        counts = ''
+        if paths:
+            names = [p for p in ('track', 'global', 'recovered', 'failed', 'error') if p in paths]
+            counts = ', '.join(f'{paths.count(p)} {p}' for p in names)
+            seconds = [x for x in r['second'][1:] if x]
+            if seconds:
+                counts += ' (second opinion: ' + ', '.join(
+                    f'{seconds.count(x)} {x}' for x in sorted(set(seconds))) + ')'
+            if r['last'] != len(r['poses']) - 1:
+                counts += f'; drift at scan {r["last"]}'
+        ratio = f'{np.median(ms) / kiss_med:6.2f}' if key == 'ours' else f'{"":>6}'
+        rows.append(f'{track.name:<26} {method:<10} {len(r["poses"]):>4} '
+                    f'{failed if key == "ours" else "-":>6} {r["drift_pct"]:8.2f} '
+                    f'{r["drift_deg"]:9.2f} {r["worst"][0]:9.2f} {r["worst"][1]:8.3f} '
+                    f'{np.median(ms):7.1f} {np.percentile(ms, 90):7.1f} {ratio}  {counts}')
+    return rows
+
+
+def floors(track: Track, res: dict) -> str:
+    o, k = res['ours'], res['kiss']
+    failed = sum(p in ('failed', 'error') for p in o['paths'][1:])
+    ratio = np.median(o['times']) / np.median(k['times'])
+    checks = [('no failed scan', failed == 0),
+              ('drift <= KISS-ICP', bool(o['drift_pct'] <= k['drift_pct'])),
+              ('time <= 1.5x', bool(ratio <= 1.5))]
+    return f'{track.name:<26} ' + ', '.join(
+        f'{name}: {"met" if ok else "NOT met"}' for name, ok in checks)
+
+
+def per_sensor(args) -> int:
+    from gpinet_ros.core.config import parse_override
+
+    overrides = dict(parse_override(s) for s in args.set)
+    sweep = [(None, None)]
+    if args.sweep:
+        name, _, values = args.sweep.partition('=')
+        sweep = [(name, parse_override(f'{name}={v}')[1]) for v in values.split(',')]
+    tracks = load_tracks(args.sequences.split(','))
+    load = os.getloadavg()
+    print(f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {os.cpu_count()} CPUs '
+          f'(shared; load average {load[0]:.1f} at the start); overrides {overrides or "none"}')
+    for name, value in sweep:
+        over = dict(overrides, **({name: value} if name else {}))
+        print(f'\n{name} = {value}' if name else '')
+        print(TABLE_HEADER)
+        notes = []
+        for track in tracks:
+            res = run_track(track, over)
+            print('\n'.join(table_rows(track, res)), flush=True)
+            notes.append(floors(track, res))
+        print('\nfloors (issue 26):\n' + '\n'.join(notes))
+    print('\nreferences: ' + '; '.join(f'{t.name}: {t.truth}, {t.sensor}, config '
+                                       f'{Path(t.config).name}' for t in tracks))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--sequences', default='kitti,mulran,street16,corridor_solid,room_solid,'
+                                          'room_depth')
+    p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                   help='config field for gpinet_ros, e.g. --set acceptance.free_space=false')
+    p.add_argument('--sweep', default='', metavar='NAME=V1,V2',
+                   help='one table per value, e.g. odometry.local_map_scans=0,5,10,20')
+    p.add_argument('--node', action='store_true',
+                   help="issue 11's register_node run over DDS on the KITTI clip instead")
+    p.add_argument('--repeats', type=int, default=3, help='--node: plays of the clip')
+    p.add_argument('--module', action='store_true', help='--node: python -m node')
+    p.add_argument('--log', default='')
+    p.add_argument('--fastdds-profile', default='', metavar='XML',
+                   help='--node: Fast DDS profiles file for the node and the player')
+    args = p.parse_args(argv)
+    return node_report(args) if args.node else per_sensor(args)
 
 
 if __name__ == '__main__':

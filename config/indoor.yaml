@@ -96,9 +96,11 @@
       global_every: 0
       max_speed: 40.0
       max_rotation_rate: 180.0
-      max_scan_gap: 0.25
+      max_gap_periods: 2.5
       scan_period: 0.1
       min_track_overlap: 0.5
       local_map_scans: 0
+      agree_deg: 1.0
+      agree_m: 0.2
       verify_points: 2000
       deskew: false

@@ -229,8 +229,11 @@ class OdometryConfig:
     max_rotation_rate: float = _param(180.0, 'a tracked rotation faster than this (deg/s) is '
                                              'implausible: register globally instead',
                                       0.0, 100000.0)
-    max_scan_gap: float = _param(0.25, 'stamps further apart (s) than this mean dropped scans or '
-                                       'a pause: register globally; 0 = never', 0.0, 3600.0)
+    max_gap_periods: float = _param(2.5, 'stamps further apart than this many sensor periods '
+                                         '(the shortest spacing of the last accepted scans; '
+                                         'odometry.scan_period until two are known) mean '
+                                         'dropped scans or a pause: register globally first; '
+                                         '0 = never', 0.0, 1e6)
     scan_period: float = _param(0.1, 'assumed time between scans (s) when none are given '
                                      '(library use without stamps)', 1e-3, 3600.0)
     min_track_overlap: float = _param(0.5, "share of the scan's points that tracking ICP must "
@@ -239,6 +242,12 @@ class OdometryConfig:
                                      'frame) of the accepted scans, voxels unseen for this '
                                      'many scans dropped, as KISS-ICP; 0 = against the last '
                                      'accepted scan only', 0, 10**4)
+    agree_deg: float = _param(1.0, 'second opinion on a tracked step under '
+                                   'effort.sure_confidence: a second tracking (the other '
+                                   'target and prior) must land within this rotation (deg), '
+                                   'else the global estimate must agree within '
+                                   'effort.distinct_deg / distinct_m', 0.0, 180.0)
+    agree_m: float = _param(0.2, 'the same for translation (m)', 0.0, 1000.0)
     verify_points: int = _param(2000, "points per cloud that verify a tracked scan (cost; "
                                       'the global step uses acceptance.max_verify_points)',
                                 100, 10**6)

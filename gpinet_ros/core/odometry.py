@@ -1,13 +1,24 @@
 """Odometry at sensor rate: track first, register globally only when tracking is not trusted.
 
 Each scan is prepared cheaply (voxels, normals, covariances, KD-tree; no FPFH) and tracked:
-constant-velocity prior -> VGICP against the last accepted scan -> gates (ICP overlap, speed
-and rotation-rate bounds) -> dense verification (core/verification.py). Only when that fails,
-or at the start / after a reset, or when the stamps show a gap (dropped scans, a pause), is the
-global registration run (FPFH for both scans on demand -> NSM -> ICP), and verified too. A scan
-that verifies neither way moves nothing; the next is tried against the last accepted scan
-with the global step, so a kidnap costs one scan. The pose covariance is propagated from the
-Hessian of each step's ICP.
+constant-velocity prior -> VGICP against the local map of the last accepted scans (or the last
+accepted scan alone) -> gates (ICP overlap, speed and rotation-rate bounds) -> dense
+verification (core/verification.py). Only when that fails, or at the start / after a reset, or
+when the stamps show a gap (dropped scans, a pause), is the global registration run (FPFH for
+both scans on demand -> NSM -> ICP), and verified too; when the global step does not verify
+there, tracking from the prior (identity at the start) is tried, verified like any tracked
+step. A scan that verifies neither way moves nothing; the next is tried against the last
+accepted scan with the global step, so a kidnap costs one scan. The pose covariance is
+propagated from the Hessian of each step's ICP.
+
+Second opinion: verification's confidence is a calibrated probability, so a tracked step under
+effort.sure_confidence is wrong often enough that its own word does not publish it (a wrong
+local minimum of ICP verifies at middling confidence: tracking has no rivals to be ambiguous
+with, as pair mode's poses have). It is published when a second tracking from a different
+start (the other prior, the other target) lands on the same pose (odometry.agree_deg /
+agree_m), since ICP from two starts meeting in one minimum says the minimum does not depend on
+the prior, or else when the verified global estimate, which uses no prior, agrees within
+effort.distinct_deg / distinct_m. Otherwise tracking is rejected for this scan.
 
 Paths of an OdometryStep: 'origin' (first scan), 'track', 'global' (start, reset or tracking
 off), 'recovered' (the global step, or tracking as a last resort, after tracking failed, a
@@ -16,6 +27,7 @@ stamp gap or a failed scan), 'failed' (nothing to publish).
 
 from __future__ import annotations
 
+from collections import deque
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -116,6 +128,8 @@ class OdometryStep:
     confidence: float = 0.0
     num_inliers: int = 0                    # ICP inliers of the accepted step
     disagreement: tuple[float, float] | None = None   # global_every check: (deg, m)
+    second_opinion: str = ''                # what confirmed an unsure tracked step: 'tracking'
+    #                                         or 'global'; '' when none was needed
     timings_ms: dict = field(default_factory=dict)
 
 
@@ -140,6 +154,7 @@ class OdometryEstimator:
         self._tracked = 0                       # tracked scans since the last global step
         self._described: CloudFeatures | None = None   # the current scan with FPFH, if computed
         self._map = None                        # local map (odom frame) of the last scans
+        self._spacings: deque = deque(maxlen=20)  # stamp spacing of the last accepted steps
 
     # --- public ---------------------------------------------------------------------------------
     def update(self, points: np.ndarray, stamp: float | None = None,
@@ -169,15 +184,18 @@ class OdometryEstimator:
         prior = self._predict(dt if dt is not None else odo.scan_period)
         why_global = self._why_global(dt)
         track_why = ''
+        glob = None                             # the global step, once run for this scan
         if not why_global:
             outcome = self._try_track(current, prior, dt, timings)
+            if outcome.accepted:
+                outcome, glob = self._second_opinion(current, outcome, prior, timings, glob)
             if outcome.accepted:
                 self._tracked += 1
                 if odo.global_every and self._tracked % odo.global_every == 0:
                     outcome.disagreement = self._global_check(current, outcome, timings)
                 return self._commit(current, stamp, outcome, timings, t_start)
             track_why = outcome.message
-        outcome = self._try_global(current, timings)
+        outcome = glob if glob is not None else self._try_global(current, timings)
         if outcome.accepted:
             # 'global' only where no tracking could be expected (start, reset, tracking off)
             start = self._velocity is None or not odo.track
@@ -186,13 +204,18 @@ class OdometryEstimator:
             outcome.message = f'{outcome.path} ({why}): {outcome.message}'
             self._tracked = 0
             return self._commit(current, stamp, outcome, timings, t_start)
-        if why_global and self._velocity is not None and odo.track and not track_why:
-            # the global step failed after a gap or a failure: the prior may still hold
+        if why_global and odo.track and not track_why:
+            # the global step failed at the start, after a gap or a failure: the prior
+            # (identity at the start) may still hold; the tracked pose must verify all the same
             fallback = self._try_track(current, prior, dt, timings)
             if fallback.accepted:
-                fallback.path = 'recovered'
-                fallback.message = f'recovered by tracking ({why_global}): {fallback.message}'
+                fallback, _ = self._second_opinion(current, fallback, prior, timings, outcome)
+            if fallback.accepted:
+                fallback.path = 'track' if self._velocity is None else 'recovered'
+                fallback.message = f'{fallback.path} by tracking from the prior ' \
+                                   f'({why_global}): {fallback.message}'
                 return self._commit(current, stamp, fallback, timings, t_start)
+            track_why = fallback.message
         self._failures += 1
         why = '; '.join(x for x in (f'tracking: {track_why}' if track_why else why_global,
                                     f'global: {outcome.message}') if x)
@@ -228,9 +251,20 @@ class OdometryEstimator:
             return f'{self._failures} scan(s) failed since the last accepted one'
         if self._velocity is None and odo.constant_velocity:
             return 'no motion estimate yet (start or reset)'
-        if dt is not None and odo.max_scan_gap > 0 and dt > odo.max_scan_gap:
-            return f'stamp gap {dt:.3f} s > odometry.max_scan_gap {odo.max_scan_gap:g} s'
+        period = self._period()
+        if dt is not None and odo.max_gap_periods > 0 and dt > odo.max_gap_periods * period:
+            return (f'stamp gap {dt:.3f} s > odometry.max_gap_periods {odo.max_gap_periods:g} '
+                    f'x the {period:.3f} s scan spacing')
         return ''
+
+    def _period(self) -> float:
+        """The sensor's scan spacing: the shortest of the last accepted steps (a drop or a
+        pause only lengthens one), with odometry.scan_period in the running until two are
+        known (the first spacing may already hide a drop)."""
+        seen = list(self._spacings)
+        if len(seen) < 2:
+            seen.append(self.config.odometry.scan_period)
+        return min(seen)
 
     def _implausible(self, T: np.ndarray, dt: float | None) -> str:
         odo = self.config.odometry
@@ -281,6 +315,61 @@ class OdometryEstimator:
                             f'{ver.confidence:.2f})', transform=tr.transform, dt=dt,
                             step_covariance=tr.covariance(), verification=ver,
                             confidence=ver.confidence, num_inliers=tr.num_inliers)
+
+    def _second_opinion(self, current: CloudFeatures, step: OdometryStep, prior: np.ndarray,
+                        timings: dict, glob: OdometryStep | None
+                        ) -> tuple[OdometryStep, OdometryStep | None]:
+        """An accepted tracked step under effort.sure_confidence, confirmed (by a second
+        tracking, else by the global estimate) or turned into a rejection; also returns the
+        global step when one ran (or was given: `glob`), so that it is not run twice."""
+        cfg = self.config
+        eff, odo = cfg.effort, cfg.odometry
+        if step.confidence >= eff.sure_confidence:
+            return step, glob
+        unsure = (f'unsure (confidence {step.confidence:.2f} < effort.sure_confidence '
+                  f'{eff.sure_confidence:g})')
+        again = self._second_track(current, prior, timings)
+        if again is None:
+            tracking = 'no second tracking (no other target or prior)'
+        else:
+            d = pose_errors(again, step.transform)
+            if d[0] <= odo.agree_deg and d[1] <= odo.agree_m:
+                step.second_opinion = 'tracking'
+                step.message += (f'; {unsure}: a second tracking agrees ({d[0]:.2f} deg / '
+                                 f'{d[1]:.3f} m)')
+                return step, glob
+            tracking = (f'a second tracking lands {d[0]:.2f} deg / {d[1]:.3f} m away '
+                        f'(> odometry.agree_deg {odo.agree_deg:g} / agree_m {odo.agree_m:g})')
+        if glob is None:
+            glob = self._try_global(current, timings)
+        if glob.accepted:
+            d = pose_errors(glob.transform, step.transform)
+            if d[0] <= eff.distinct_deg and d[1] <= eff.distinct_m:
+                step.second_opinion = 'global'
+                step.message += (f'; {unsure}: the global estimate agrees ({d[0]:.2f} deg / '
+                                 f'{d[1]:.3f} m)')
+                return step, glob
+            why = f'the verified global estimate is {d[0]:.2f} deg / {d[1]:.3f} m away'
+        else:
+            why = f'the global step did not verify ({glob.message})'
+        return OdometryStep(self.pose, False, step.path,
+                            f'tracked step {unsure} without a second opinion: {tracking}; '
+                            f'{why}', verification=step.verification), glob
+
+    def _second_track(self, current: CloudFeatures, prior: np.ndarray,
+                      timings: dict) -> np.ndarray | None:
+        """T_prev_curr tracked again from a different start: against the last accepted scan
+        when the local map served the first tracking (else the same scan), from the identity
+        when the prior was a motion (else the prior); None when nothing would differ or ICP
+        did not converge."""
+        moved = max(pose_errors(prior, np.eye(4))) > 1e-9
+        if self._map is None and not moved:
+            return None
+        t0 = time.perf_counter()
+        tr = track(current, self._previous, np.eye(4) if moved else prior, self.config)
+        timings['second_track'] = timings.get('second_track', 0.0) + \
+            1e3 * (time.perf_counter() - t0)
+        return tr.transform if tr.converged else None
 
     def _try_global(self, current: CloudFeatures, timings: dict) -> OdometryStep:
         """FPFH on demand for both scans (the previous one keeps its descriptors), then the
@@ -353,6 +442,8 @@ class OdometryEstimator:
             else current
         self._described = None
         self._prev_stamp = stamp
+        if dt is not None:
+            self._spacings.append(dt)
         self._failures = 0
         step.pose, step.dt = self.pose.copy(), dt
         step.covariance = self.covariance()
