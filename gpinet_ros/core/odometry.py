@@ -154,6 +154,7 @@ class OdometryEstimator:
         self._tracked = 0                       # tracked scans since the last global step
         self._described: CloudFeatures | None = None   # the current scan with FPFH, if computed
         self._map = None                        # local map (odom frame) of the last scans
+        self._map_scans = 0                     # scans inserted into it
         self._spacings: deque = deque(maxlen=20)  # stamp spacing of the last accepted steps
 
     # --- public ---------------------------------------------------------------------------------
@@ -359,11 +360,13 @@ class OdometryEstimator:
     def _second_track(self, current: CloudFeatures, prior: np.ndarray,
                       timings: dict) -> np.ndarray | None:
         """T_prev_curr tracked again from a different start: against the last accepted scan
-        when the local map served the first tracking (else the same scan), from the identity
+        when the local map (of more than that scan) served the first tracking (else the same
+        scan), from the identity
         when the prior was a motion (else the prior); None when nothing would differ or ICP
         did not converge."""
         moved = max(pose_errors(prior, np.eye(4))) > 1e-9
-        if self._map is None and not moved:
+        other_target = self._map is not None and self._map_scans > 1   # not the last scan
+        if not (moved or other_target):
             return None
         t0 = time.perf_counter()
         tr = track(current, self._previous, np.eye(4) if moved else prior, self.config)
@@ -462,6 +465,7 @@ class OdometryEstimator:
             self._map = small_gicp.GaussianVoxelMap(self.config.refine.voxel_resolution)
             self._map.set_lru(n, 1)
         self._map.insert(scan.icp.cloud, self.pose)
+        self._map_scans += 1
 
     def covariance(self) -> np.ndarray:
         """(6, 6) pose covariance, x y z rx ry rz about the odom frame's axes (nav_msgs)."""

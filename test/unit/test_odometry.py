@@ -148,3 +148,111 @@ def test_free_space_from_a_cached_range_image_equals_the_direct_one(kitti_scans,
     cached = free_space_violation(src, tgt.range_image(1.0), 1.0, 2.0)
     assert direct == cached and direct[1] > 0
     assert tgt.range_image(1.0) is tgt.range_image(1.0)   # built once per cloud
+
+
+def _forced_track(odo, transform, confidence):
+    """Make the next first tracking of `odo` return `transform` as an accepted step at
+    `confidence` (what an ICP stuck in a wrong minimum that verification lets through
+    looks like); later trackings (second opinion, fallback) run for real."""
+    from gpinet_ros.core.odometry import OdometryStep
+
+    real, calls = odo._try_track, []
+
+    def fake(current, prior, dt, timings):
+        calls.append(1)
+        if len(calls) > 1:
+            return real(current, prior, dt, timings)
+        return OdometryStep(odo.pose, True, 'track', 'forced', transform=transform, dt=dt,
+                            step_covariance=np.eye(6) * 1e-4, confidence=confidence)
+    odo._try_track = fake
+
+
+def _failing_global(odo):
+    from gpinet_ros.core.odometry import OdometryStep
+
+    return lambda current, timings: OdometryStep(odo.pose, False, 'global', 'forced failure')
+
+
+def _rotated(T, deg):
+    return T @ make_transform(axis_angle_matrix(Z, np.radians(deg)))
+
+
+def test_an_unsure_wrong_tracked_step_is_not_published(outdoor, kitti_scans):
+    """Issue 26: a tracked step 16.4 deg off at confidence 0.625 was published. Now the
+    second tracking (other start) disagrees, the global estimate disagrees too: the tracked
+    step is refused and the scan is served by the verified global estimate instead."""
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    for i in range(3):
+        odo.update(scans[i], 0.1 * i)
+    before = odo.pose.copy()
+    _forced_track(odo, _rotated(ref['3_to_2'], 16.4), 0.625)
+    step = odo.update(scans[3], 0.3)
+    assert 'unsure' in step.message and 'without a second opinion' in step.message, step.message
+    assert step.second_opinion == ''
+    if step.accepted:                       # served by the global step, which is right
+        assert step.path == 'recovered'
+        re, te = pose_errors(invert(before) @ step.pose, ref['3_to_2'])
+        assert re < 0.5 and te < 0.15, (re, te)
+
+
+def test_an_unsure_wrong_tracked_step_without_a_global_pose_fails_the_scan(
+        outdoor, kitti_scans):
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    for i in range(3):
+        odo.update(scans[i], 0.1 * i)
+    before = odo.pose.copy()
+    _forced_track(odo, _rotated(ref['3_to_2'], 16.4), 0.625)
+    real_global = odo._try_global
+    odo._try_global = _failing_global(odo)
+    step = odo.update(scans[3], 0.3)
+    assert not step.accepted and step.path == 'failed', step.message
+    assert 'second tracking lands' in step.message and 'global step did not verify' in \
+        step.message
+    assert np.allclose(odo.pose, before)
+    odo._try_global = real_global
+    nxt = odo.update(scans[4], 0.4)         # the next scan recovers against scan 2
+    assert nxt.accepted and nxt.path == 'recovered', nxt.message
+    re, te = pose_errors(invert(before) @ nxt.pose, ref['3_to_2'] @ ref['4_to_3'])
+    assert re < 0.5 and te < 0.15, (re, te)
+
+
+def test_an_unsure_right_tracked_step_is_confirmed_by_a_second_tracking(
+        outdoor, kitti_scans):
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    for i in range(3):
+        odo.update(scans[i], 0.1 * i)
+    from gpinet_ros.core.features import prepare_cloud
+
+    current = prepare_cloud(scans[3], outdoor.config)
+    right = odo._try_track(current, odo._predict(0.1), 0.1, {}).transform
+    _forced_track(odo, right, 0.625)
+    step = odo.update(scans[3], 0.3)
+    assert step.accepted and step.path == 'track' and step.second_opinion == 'tracking', \
+        step.message
+    re, te = pose_errors(step.transform, ref['3_to_2'])
+    assert re < 0.5 and te < 0.15, (re, te)
+
+
+def test_start_is_tracked_from_the_identity_when_the_global_step_fails(outdoor, kitti_scans):
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    odo._try_global = _failing_global(odo)
+    odo.update(scans[0], 0.0)
+    step = odo.update(scans[1], 0.1)        # no global pose, no motion yet: the identity prior
+    assert step.accepted and step.path == 'track', step.message
+    assert 'from the prior' in step.message and 'start or reset' in step.message
+    re, te = pose_errors(step.pose, ref['1_to_0'])
+    assert re < 0.5 and te < 0.15, (re, te)
+
+
+def test_stamp_gaps_are_relative_to_the_sensor_spacing(outdoor, kitti_scans):
+    """A 2 Hz sensor's 0.5 s spacing is its rate, not a gap; a pause of 2.5 spacings is."""
+    scans, _ = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    paths = [odo.update(s, 0.5 * i).path for i, s in enumerate(scans[:4])]
+    # scan 2: one spacing known, odometry.scan_period (0.1 s) still in the running: a gap
+    assert paths == ['origin', 'global', 'recovered', 'track'], paths
+    assert odo._why_global(0.5) == '' and 'stamp gap' in odo._why_global(1.3)
