@@ -1,14 +1,21 @@
-"""Soak test of register_node (a command, not a CI test): sustained 10 Hz pairs of big clouds.
+"""Soak test of register_node (a command, not a CI test): sustained 10 Hz input for minutes.
 
-    python benchmarks/soak.py [--duration 600] [--rate 10] [--points 120000] [--warmup 60]
+    python -m benchmarks.soak [--mode pair|odometry] [--minutes 10] [--rate 10]
+                              [--points 120000] [--warmup 60]
 
-Starts the node (pair mode, config/outdoor.yaml) as its own process, publishes the bundled KITTI
-scans resampled to ``--points`` points on both inputs (source = scan i, target = scan i-1, same
-stamp) at ``--rate`` Hz for ``--duration`` seconds, and samples once a second the node's
-resident memory (psutil) and its pending / dropped counts (from /diagnostics). Prints the
-end-to-end latency percentiles (publish -> transform received), the node's own latency, the drop
-count and RSS after warm-up vs at the end. Exit code 0 when RSS stays within 10% of its
-post-warm-up value and the pending queue never exceeds one job; 1 otherwise.
+pair (default): the node with config/outdoor.yaml, the bundled KITTI scans resampled to
+``--points`` points on both inputs (source = scan i, target = scan i-1, same stamp).
+odometry: the node with config/odometry.yaml (its default local map), fed the synthetic 16-beam
+street sequence (learning/synthetic/sequences.py, 120 scans at 10 Hz) driven forward and back
+again, over and over, with stamps at ``--rate`` Hz: a trajectory without jumps, except the
+turnarounds, where the car reverses within one scan.
+Publishes at ``--rate`` Hz for ``--minutes`` (or ``--duration`` seconds) and samples once a
+second the node's resident memory (psutil) and its pending / dropped counts (/diagnostics).
+Prints the end-to-end latency percentiles (publish -> result received), the node's own
+latency, the counts and RSS after warm-up vs at the end. Exit code 0 when RSS stays within 10%
+of its post-warm-up value, the pending queue never exceeds one job, results were published,
+no worker error occurred and (odometry) every scan sent was served (published or failed) or
+counted (dropped, skipped, stale); 1 otherwise.
 Needs the ROS environment (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, AMENT_PREFIX_PATH, a
 ROS_DOMAIN_ID of its own).
 """
@@ -25,7 +32,6 @@ import time
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def _scans(points: int, seed: int = 0) -> list[np.ndarray]:
@@ -40,6 +46,14 @@ def _scans(points: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
+def _street_loop() -> list[np.ndarray]:
+    """The synthetic 16-beam street scans forward, then backward (no repeated end scan)."""
+    from gpinet_ros.learning.synthetic.sequences import street16
+
+    scans = [s.astype(np.float32) for s in street16().scans]
+    return scans + scans[-2:0:-1]
+
+
 def _percentiles(values: list[float]) -> str:
     if not values:
         return 'n/a'
@@ -49,15 +63,24 @@ def _percentiles(values: list[float]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--mode', choices=('pair', 'odometry'), default='pair')
     ap.add_argument('--duration', type=float, default=600.0, help='seconds of publishing')
+    ap.add_argument('--minutes', type=float, default=0.0,
+                    help='minutes of publishing (overrides --duration)')
     ap.add_argument('--rate', type=float, default=10.0, help='pairs per second')
     ap.add_argument('--points', type=int, default=120_000, help='points per cloud')
     ap.add_argument('--warmup', type=float, default=60.0,
                     help='seconds before the RSS baseline is taken')
-    ap.add_argument('--params', default=str(REPO / 'config' / 'outdoor.yaml'))
+    ap.add_argument('--params', default='', help='node params file (default: config/'
+                    'outdoor.yaml for pair, config/odometry.yaml for odometry)')
     ap.add_argument('--log', default='', help='node log file (default: a temporary file)')
     ap.add_argument('--json', default='', help='write the figures to this JSON file')
     args = ap.parse_args(argv)
+    if args.minutes:
+        args.duration = 60.0 * args.minutes
+    odometry = args.mode == 'odometry'
+    args.params = args.params or str(REPO / 'config' / f'{"odometry" if odometry else "outdoor"}'
+                                                       '.yaml')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('AMENT_PREFIX_PATH', os.environ.get('VIRTUAL_ENV', ''))
     os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
@@ -66,13 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
 
     from gpinet_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz_to_cloud
     from gpinet_ros.ros.process import node_command, start_node, stop_node
 
-    scans = _scans(args.points)
+    scans = _street_loop() if odometry else _scans(args.points)
     clouds = [xyz_to_cloud(s, 'velodyne') for s in scans]
     log = args.log or f'/tmp/gpinet_soak_{os.getpid()}.log'
     proc = start_node(node_command(args.params, {'qos.reliable': True,
@@ -80,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     probe = rclpy.create_node('gpinet_soak')
     qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-    src_pub = probe.create_publisher(PointCloud2, 'source_points', qos)
-    tgt_pub = probe.create_publisher(PointCloud2, 'target_points', qos)
+    src_pub = probe.create_publisher(PointCloud2, 'points' if odometry else 'source_points', qos)
+    tgt_pub = src_pub if odometry else probe.create_publisher(PointCloud2, 'target_points', qos)
     sent: dict[int, float] = {}
     latencies: list[float] = []
     diag: dict[str, str] = {}
@@ -101,7 +125,10 @@ def main(argv: list[str] | None = None) -> int:
                 diag.clear()
                 diag.update(values, message=s.message)
 
-    probe.create_subscription(TransformStamped, 'transform', on_transform, 10)
+    if odometry:
+        probe.create_subscription(Odometry, 'odometry', on_transform, qos)
+    else:
+        probe.create_subscription(TransformStamped, 'transform', on_transform, 10)
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     ps = psutil.Process(proc.pid)
     samples: list[tuple[float, float, int, int]] = []     # (t, rss MiB, pending, dropped)
@@ -113,8 +140,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'node did not come up; see {log}', file=sys.stderr)
                 return 1
             rclpy.spin_once(probe, timeout_sec=0.1)
-        print(f'node up (pid {proc.pid}); publishing {args.points}-point pairs at '
-              f'{args.rate:g} Hz for {args.duration:g} s', flush=True)
+        what = (f'street scans ({len(scans)} in a loop)' if odometry
+                else f'{args.points}-point pairs')
+        print(f'node up (pid {proc.pid}); publishing {what} at {args.rate:g} Hz for '
+              f'{args.duration:g} s', flush=True)
         t0 = time.monotonic()
         period, i, next_pub, next_sample = 1.0 / args.rate, 0, t0, t0
         while time.monotonic() - t0 < args.duration:
@@ -125,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
                 src, tgt = clouds[i % len(clouds)], clouds[(i - 1) % len(clouds)]
                 src.header.stamp = tgt.header.stamp = stamp
                 sent[stamp_to_ns(stamp)] = time.monotonic()
-                tgt_pub.publish(tgt)
+                if not odometry:
+                    tgt_pub.publish(tgt)
                 src_pub.publish(src)
                 next_pub += period
                 if next_pub < now - 1.0:           # the publisher itself fell behind: skip
@@ -143,8 +173,10 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             rclpy.spin_once(probe, timeout_sec=max(0.0, min(next_pub, next_sample)
                                                    - time.monotonic()))
-        drain = time.monotonic() + 5.0               # results of the last pairs
-        while time.monotonic() < drain:
+        drain = time.monotonic() + 5.0               # results of the last inputs
+        busy = (lambda: odometry and int(diag.get('pending', 0))   # noqa: E731
+                and time.monotonic() < drain + 30.0)
+        while time.monotonic() < drain or busy():
             rclpy.spin_once(probe, timeout_sec=0.1)
         samples.append((time.monotonic() - t0, ps.memory_info().rss / 2 ** 20,
                         int(diag.get('pending', 0)), int(diag.get('dropped', 0))))
@@ -158,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             'processed': int(diag.get('processed', 0)), 'published': len(latencies),
             'failed': int(diag.get('failed', 0)), 'errors': int(diag.get('errors', 0)),
             'dropped': int(diag.get('dropped', 0)), 'unpaired': int(diag.get('unpaired', 0)),
+            'skipped': int(diag.get('skipped', 0)), 'stale': int(diag.get('stale', 0)),
+            'pending_end': int(diag.get('pending', 0)),
             'max_pending': max_pending, 'rss_after_warmup_mib': round(rss_warm, 1),
             'rss_end_mib': round(rss_end, 1), 'rss_max_mib': round(max(s[1] for s in samples), 1),
             'rss_growth_pct': round(growth, 2),
@@ -176,7 +210,19 @@ def main(argv: list[str] | None = None) -> int:
               f'MiB, at the end {rss_end:.1f} MiB ({growth:+.1f}%), max '
               f'{figures["rss_max_mib"]} MiB')
         ok = abs(growth) <= 10.0 and max_pending <= 1 and figures['published'] > 0
-        print('PASS' if ok else 'FAIL', '(RSS flat within 10%, pending <= 1, results published)')
+        rule = 'RSS flat within 10%, pending <= 1, results published'
+        if odometry:
+            counted = sum(figures[k] for k in ('processed', 'skipped', 'errors', 'stale',
+                                               'dropped', 'pending_end'))
+            figures['unaccounted'] = i - counted
+            print(f'scans sent {i}: processed {figures["processed"]} (published '
+                  f'{figures["published"]}, failed {figures["failed"]}) + dropped '
+                  f'{figures["dropped"]} + skipped {figures["skipped"]} + stale '
+                  f'{figures["stale"]} + errors {figures["errors"]} + pending '
+                  f'{figures["pending_end"]}: {i - counted} unaccounted')
+            ok = ok and figures['errors'] == 0 and counted == i
+            rule += ', no error, every scan served or counted'
+        print('PASS' if ok else 'FAIL', f'({rule})')
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=2) + '\n')
         code = 0 if ok else 1

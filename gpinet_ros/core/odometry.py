@@ -298,8 +298,8 @@ class OdometryEstimator:
             tr = track(current, self._previous, prior, cfg)
         timings['track_icp'] = timings.get('track_icp', 0.0) + 1e3 * (time.perf_counter() - t0)
         fail = ''
-        if not tr.converged:
-            fail = 'ICP did not converge'
+        if not np.isfinite(tr.transform).all():
+            fail = 'ICP diverged (non-finite pose)'
         elif tr.overlap < odo.min_track_overlap:
             fail = (f'ICP matched {tr.overlap:.2f} of the scan < odometry.min_track_overlap '
                     f'{odo.min_track_overlap:g}')
@@ -311,9 +311,12 @@ class OdometryEstimator:
         if not ver.accepted:
             return OdometryStep(self.pose, False, 'track', f'verification: {ver.reason}',
                                 verification=ver)
+        # ICP out of iterations before its convergence test is no failure by itself: the pose
+        # it reached verifies or not like any other
+        note = '' if tr.converged else ', ICP at its iteration limit'
         return OdometryStep(self.pose, True, 'track',
                             f'tracked (ICP overlap {tr.overlap:.2f}, confidence '
-                            f'{ver.confidence:.2f})', transform=tr.transform, dt=dt,
+                            f'{ver.confidence:.2f}{note})', transform=tr.transform, dt=dt,
                             step_covariance=tr.covariance(), verification=ver,
                             confidence=ver.confidence, num_inliers=tr.num_inliers)
 

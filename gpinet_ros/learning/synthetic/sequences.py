@@ -8,6 +8,8 @@ Three sensor classes, each moving along a smooth path with turns at its sensor's
   field of view, ~5k points per scan) carried at walking speed (1.2 m/s) down an office
   corridor, a U-turn at its end (45 deg/s at most) and back, one scan every 0.5 s as in
   issue 26's sequence (indoor.py corridors);
+- ``room_solid``: the same solid-state LiDAR walked round a furnished room (indoor.py rooms);
+- ``street_solid``: the same solid-state LiDAR carried down a street at 1.4 m/s, 2 Hz;
 - ``room_depth``: a depth camera walked at 0.7 m/s around a furnished room at 10 Hz, looking
   left and right as it goes (indoor.py rooms).
 
@@ -86,20 +88,46 @@ def _ray_cast(name, sensor, scene, poses, seed, profile, rate) -> Sequence:
                     profile)
 
 
-def street16(seed: int = 0, scans: int = 120, speed: float = 9.0,
-             rate: float = 10.0) -> Sequence:
-    """A VLP-16-class LiDAR on a car driving along a street, changing lanes (S-curves)."""
+def _street(name: str, sensor, seed: int, scans: int, speed: float, rate: float) -> Sequence:
+    """`sensor` on a car (or carried) along a street, changing lanes (S-curves)."""
     rng = np.random.default_rng(seed)
     scene, st = outdoor.outdoor_scene(rng)
     length = speed * scans / rate
     x = np.linspace(-length / 2 - 5, length / 2 + 5, 4000)
     lane = 0.35 * (st.road_half - 1.5)
     y = lane * np.sin(2 * np.pi * x / rng.uniform(35.0, 50.0))     # a lane change every ~20 m
-    xy, yaw = arc_samples(np.stack([x, y], 1), speed, rate, scans)
+    xy, yaw = arc_samples(np.stack([x, y], 1), speed, rate, scans, np.radians(45.0))
     mount = np.random.default_rng([seed, 1 << 20])                 # mount vibration (roll)
     poses = [outdoor.lidar_pose(st, px, py, a, mount) for (px, py), a in zip(xy, yaw)]
-    sensor = SpinningLidar(beams=16, azimuth_steps=1800, max_range=100.0)
-    return _ray_cast('street16', sensor, scene, poses, seed, 'outdoor', rate)
+    return _ray_cast(name, sensor, scene, poses, seed, 'outdoor', rate)
+
+
+def street16(seed: int = 0, scans: int = 120, speed: float = 9.0,
+             rate: float = 10.0) -> Sequence:
+    """A VLP-16-class LiDAR on a car driving along a street at 9 m/s."""
+    return _street('street16', SpinningLidar(beams=16, azimuth_steps=1800, max_range=100.0),
+                   seed, scans, speed, rate)
+
+
+def street_solid(seed: int = 0, scans: int = 60, speed: float = 1.4,
+                 rate: float = 2.0) -> Sequence:
+    """The solid-state LiDAR of corridor_solid carried down a street at walking speed."""
+    return _street('street_solid', AVIA_LIKE, seed, scans, speed, rate)
+
+
+# Livox Avia class: 70.4 deg circular field of view, ~5k returns per 0.5 s frame here
+AVIA_LIKE = SolidStateLidar(hfov_deg=70.4, vfov_deg=70.4, points_per_scan=5000,
+                            min_range=0.3, max_range=60.0)
+
+
+def _level_poses(xy: np.ndarray, yaw: np.ndarray, height: np.ndarray) -> list[np.ndarray]:
+    """T_world_sensor of a level sensor (x forward, z up) at each position and heading."""
+    poses = []
+    for (px, py), a, z in zip(xy, yaw, height):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = rot_z(a), (px, py, z)
+        poses.append(T)
+    return poses
 
 
 def _u_turn_walk(length: float, width: float, radius: float) -> np.ndarray:
@@ -129,23 +157,14 @@ def corridor_solid(seed: int = 0, scans: int = 60, speed: float = 1.2,
     else:
         raise ValueError(f'no corridor fits {scans} scans at {speed} m/s and {rate} Hz')
     height = 1.3 + 0.02 * np.sin(2 * np.pi * np.arange(scans) / rate / 0.55)  # gait bob
-    poses = []
-    for (px, py), a, z in zip(xy, yaw, height):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = rot_z(a), (px, py, z)
-        poses.append(T)
-    sensor = SolidStateLidar(hfov_deg=70.4, vfov_deg=70.4, points_per_scan=5000,
-                             min_range=0.3, max_range=60.0)
-    return _ray_cast('corridor_solid', sensor, scene, poses, seed, 'indoor', rate)
+    return _ray_cast('corridor_solid', AVIA_LIKE, scene, _level_poses(xy, yaw, height), seed,
+                     'indoor', rate)
 
 
-def room_depth(seed: int = 0, scans: int = 120, speed: float = 0.7,
-               rate: float = 10.0, clearance: float = 0.35) -> Sequence:
-    """A depth camera walked round a furnished room (an ellipse about its centre), turning to
-    look left and right (45 deg/s at most on the loop); rooms whose furniture blocks the
-    loop are drawn again."""
-    rng = np.random.default_rng(seed)
-    sensor = DepthCamera()
+def _room_loop(rng, scans: int, speed: float, rate: float, height: float,
+               clearance: float):
+    """A furnished room and a walk round an ellipse about its centre (45 deg/s at most);
+    rooms whose furniture blocks the loop are drawn again. (scene, xy, yaw)."""
     for _ in range(100):
         scene, room = indoor.indoor_scene(rng)
         ax, ay = room.width / 2 - 1.0, room.depth / 2 - 1.0
@@ -153,25 +172,40 @@ def room_depth(seed: int = 0, scans: int = 120, speed: float = 0.7,
             continue
         t = np.linspace(0, 2 * np.pi, 2000)
         loop = np.stack([room.width / 2 + ax * np.cos(t), room.depth / 2 + ay * np.sin(t)], 1)
-        loop = np.concatenate([loop, loop[1:]])          # twice round if the walk is long
+        loop = np.concatenate([loop] + [loop[1:]] * 5)       # round as often as the walk lasts
         try:
             xy, yaw = arc_samples(loop, speed, rate, scans, np.radians(45.0))
         except ValueError:
             continue
-        z = 1.45
-        if scene.distance(np.column_stack([xy, np.full(len(xy), z)])).min() > clearance:
-            break
-    else:
-        raise ValueError(f'no room with a free loop for {scans} scans')
+        if scene.distance(np.column_stack([xy, np.full(len(xy), height)])).min() > clearance:
+            return scene, xy, yaw
+    raise ValueError(f'no room with a free loop for {scans} scans')
+
+
+def room_depth(seed: int = 0, scans: int = 120, speed: float = 0.7,
+               rate: float = 10.0) -> Sequence:
+    """A depth camera walked round a furnished room, turning to look left and right."""
+    scene, xy, yaw = _room_loop(np.random.default_rng(seed), scans, speed, rate, 1.45, 0.35)
     look = np.radians(25.0) * np.sin(2 * np.pi * np.arange(scans) / rate / 5.0)
-    poses = [indoor.camera_pose((px, py, z), a + b, np.radians(-15.0))
+    poses = [indoor.camera_pose((px, py, 1.45), a + b, np.radians(-15.0))
              for (px, py), a, b in zip(xy, yaw, look)]
-    return _ray_cast('room_depth', sensor, scene, poses, seed, 'indoor', rate)
+    return _ray_cast('room_depth', DepthCamera(), scene, poses, seed, 'indoor', rate)
+
+
+def room_solid(seed: int = 0, scans: int = 60, speed: float = 1.2,
+               rate: float = 2.0) -> Sequence:
+    """The hand-held solid-state LiDAR of corridor_solid walked round a furnished room."""
+    scene, xy, yaw = _room_loop(np.random.default_rng(seed), scans, speed, rate, 1.3, 0.35)
+    height = 1.3 + 0.02 * np.sin(2 * np.pi * np.arange(scans) / rate / 0.55)
+    return _ray_cast('room_solid', AVIA_LIKE, scene, _level_poses(xy, yaw, height), seed,
+                     'indoor', rate)
 
 
 SEQUENCES = {
     'street16': street16,
     'corridor_solid': corridor_solid,
+    'room_solid': room_solid,
+    'street_solid': street_solid,
     'room_depth': room_depth,
 }
 
