@@ -99,7 +99,7 @@
       max_gap_periods: 2.5
       scan_period: 0.1
       min_track_overlap: 0.5
-      local_map_scans: 0
+      local_map_scans: 10
       agree_deg: 1.0
       agree_m: 0.2
       verify_points: 2000

@@ -238,10 +238,12 @@ class OdometryConfig:
                                      '(library use without stamps)', 1e-3, 3600.0)
     min_track_overlap: float = _param(0.5, "share of the scan's points that tracking ICP must "
                                            'match (cheap gate before verification)', 0.0, 1.0)
-    local_map_scans: int = _param(0, 'track against a local map (VGICP voxels in the odom '
-                                     'frame) of the accepted scans, voxels unseen for this '
-                                     'many scans dropped, as KISS-ICP; 0 = against the last '
-                                     'accepted scan only', 0, 10**4)
+    # 10: the lowest end drift on the 16-beam street and the depth-camera room, within 0.1% of
+    # the best on the solid-state street and MulRan, at the time of 0 (studies/local_map_default)
+    local_map_scans: int = _param(10, 'track against a local map (VGICP voxels in the odom '
+                                      'frame) of the accepted scans, voxels unseen for this '
+                                      'many scans dropped, as KISS-ICP; 0 = against the last '
+                                      'accepted scan only', 0, 10**4)
     agree_deg: float = _param(1.0, 'second opinion on a tracked step under '
                                    'effort.sure_confidence: a second tracking (the other '
                                    'target and prior) must land within this rotation (deg), '

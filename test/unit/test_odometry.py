@@ -117,16 +117,24 @@ def test_structure_of_sampled_rows_matches_the_whole_cloud(kitti_scans):
     assert np.array_equal(part, whole[rows]) and 0.05 < whole.mean() < 0.95
 
 
-def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(outdoor, kitti_scans):
+@pytest.mark.parametrize('local_map_scans', [0, 10])
+def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(kitti_scans,
+                                                                       local_map_scans):
+    from gpinet_ros.core.config import with_overrides
+
     scans, _ = kitti_scans
-    cfg = outdoor.config
-    lazy, ahead = OdometryEstimator(outdoor), OdometryEstimator(outdoor)
+    reg = Registrator(with_overrides(profile_config('outdoor'),
+                                     {'odometry.local_map_scans': local_map_scans}))
+    cfg = reg.config
+    lazy, ahead = OdometryEstimator(reg), OdometryEstimator(reg)
     assert ahead.prepare_next() == 0.0                   # nothing accepted yet
     for i, s in enumerate(scans[:4]):
         a, b = lazy.update(s, 0.1 * i), ahead.update(s, 0.1 * i)
         ahead.prepare_next()
         prev = ahead._previous
-        assert cfg.refine.voxel_resolution in prev.icp.voxel_maps
+        # the last scan's VGICP map is the tracking target only without a local map
+        built = cfg.refine.voxel_resolution in prev.icp.voxel_maps
+        assert built or local_map_scans, (i, built)
         assert cfg.acceptance.free_space_bin_deg in prev.__dict__['_range_images']
         # the same decisions and poses (up to the thread-order noise of small_gicp's sums)
         re, te = pose_errors(a.pose, b.pose)
