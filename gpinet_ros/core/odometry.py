@@ -18,7 +18,9 @@ with, as pair mode's poses have). It is published when a second tracking from a 
 start (the other prior, the other target) lands on the same pose (odometry.agree_deg /
 agree_m), since ICP from two starts meeting in one minimum says the minimum does not depend on
 the prior, or else when the verified global estimate, which uses no prior, agrees within
-effort.distinct_deg / distinct_m. Otherwise tracking is rejected for this scan.
+effort.distinct_deg / distinct_m. Otherwise tracking is rejected for this scan. A global step
+under sure_confidence (pair mode's checks let it through) is published only when tracking
+from the prior lands within effort.distinct_deg / distinct_m of it.
 
 Paths of an OdometryStep: 'origin' (first scan), 'track', 'global' (start, reset or tracking
 off), 'recovered' (the global step, or tracking as a last resort, after tracking failed, a
@@ -198,6 +200,8 @@ class OdometryEstimator:
             track_why = outcome.message
         outcome = glob if glob is not None else self._try_global(current, timings)
         if outcome.accepted:
+            outcome = self._confirm_global(current, outcome, prior, timings)
+        if outcome.accepted:
             # 'global' only where no tracking could be expected (start, reset, tracking off)
             start = self._velocity is None or not odo.track
             outcome.path = 'global' if start else 'recovered'
@@ -214,7 +218,8 @@ class OdometryEstimator:
             if fallback.accepted:
                 fallback.path = 'track' if self._velocity is None else 'recovered'
                 fallback.message = f'{fallback.path} by tracking from the prior ' \
-                                   f'({why_global}): {fallback.message}'
+                                   f'({why_global}; global: {outcome.message}): ' \
+                                   f'{fallback.message}'
                 return self._commit(current, stamp, fallback, timings, t_start)
             track_why = fallback.message
         self._failures += 1
@@ -287,9 +292,10 @@ class OdometryEstimator:
         return scale_motion(T, dt / dt_v)
 
     # --- the two paths --------------------------------------------------------------------------
-    def _try_track(self, current: CloudFeatures, prior: np.ndarray, dt: float | None,
-                   timings: dict) -> OdometryStep:
-        cfg, odo = self.config, self.config.odometry
+    def _icp(self, current: CloudFeatures, prior: np.ndarray, timings: dict) -> TrackResult:
+        """VGICP from the prior against the local map (or the last accepted scan); the
+        transform is T_prev_curr either way."""
+        cfg = self.config
         t0 = time.perf_counter()
         if self._map is not None:               # against the last scans, in the odom frame
             tr = track(current, self._map, self.pose @ prior, cfg)
@@ -297,6 +303,35 @@ class OdometryEstimator:
         else:
             tr = track(current, self._previous, prior, cfg)
         timings['track_icp'] = timings.get('track_icp', 0.0) + 1e3 * (time.perf_counter() - t0)
+        return tr
+
+    def _confirm_global(self, current: CloudFeatures, glob: OdometryStep, prior: np.ndarray,
+                        timings: dict) -> OdometryStep:
+        """A verified global step under effort.sure_confidence needs a second opinion too:
+        tracking from the prior (which the global step does not use) must land within
+        effort.distinct_deg / distinct_m of it. A sure one, or one with tracking off, stands."""
+        eff = self.config.effort
+        if glob.confidence >= eff.sure_confidence or not self.config.odometry.track:
+            return glob
+        tr = self._icp(current, prior, timings)
+        d = pose_errors(tr.transform, glob.transform) if np.isfinite(tr.transform).all() \
+            else (float('inf'), float('inf'))
+        unsure = (f'unsure global pose (confidence {glob.confidence:.2f} < '
+                  f'effort.sure_confidence {eff.sure_confidence:g})')
+        if d[0] <= eff.distinct_deg and d[1] <= eff.distinct_m:
+            glob.second_opinion = 'tracking'
+            glob.message += (f'; {unsure}: tracking from the prior agrees ({d[0]:.2f} deg / '
+                             f'{d[1]:.3f} m)')
+            return glob
+        return OdometryStep(self.pose, False, 'global',
+                            f'{unsure} without a second opinion: tracking from the prior '
+                            f'lands {d[0]:.2f} deg / {d[1]:.3f} m away', result=glob.result,
+                            verification=glob.verification)
+
+    def _try_track(self, current: CloudFeatures, prior: np.ndarray, dt: float | None,
+                   timings: dict) -> OdometryStep:
+        odo = self.config.odometry
+        tr = self._icp(current, prior, timings)
         fail = ''
         if not np.isfinite(tr.transform).all():
             fail = 'ICP diverged (non-finite pose)'

@@ -264,3 +264,22 @@ def test_stamp_gaps_are_relative_to_the_sensor_spacing(outdoor, kitti_scans):
     # scan 2: one spacing known, odometry.scan_period (0.1 s) still in the running: a gap
     assert paths == ['origin', 'global', 'recovered', 'track'], paths
     assert odo._why_global(0.5) == '' and 'stamp gap' in odo._why_global(1.3)
+
+
+def test_an_unsure_wrong_global_pose_is_not_published(outdoor, kitti_scans):
+    """At the start, a verified but unsure global pose 20 deg off: tracking from the
+    identity prior disagrees, so it is refused, and the scan is served by that tracking."""
+    from gpinet_ros.core.odometry import OdometryStep
+
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    wrong = _rotated(ref['1_to_0'], 20.0)
+    odo._try_global = lambda current, timings: OdometryStep(
+        odo.pose, True, 'global', 'forced', transform=wrong, confidence=0.6,
+        step_covariance=np.eye(6) * 1e-4)
+    odo.update(scans[0], 0.0)
+    step = odo.update(scans[1], 0.1)
+    assert 'unsure global pose' in step.message, step.message
+    assert step.accepted and step.path == 'track', step.message
+    re, te = pose_errors(step.pose, ref['1_to_0'])
+    assert re < 0.5 and te < 0.15, (re, te)
