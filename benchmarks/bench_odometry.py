@@ -1,7 +1,7 @@
 """Odometry per sensor class beside KISS-ICP, the same scans in one run, alternating.
 
-    python -m benchmarks.bench_odometry [--sequences kitti,mulran,street16,corridor_solid,
-                                         room_solid,room_depth] [--set NAME=VALUE]
+    python -m benchmarks.bench_odometry [--sequences kitti,mulran,street16,street_solid,
+                                         corridor_solid,room_solid,room_depth] [--set N=V]
                                         [--sweep NAME=V1,V2,...] [--node]
 
 Per sequence, scan by scan in lockstep in this process: core.odometry.OdometryEstimator
@@ -13,10 +13,11 @@ machine load. Sequences:
 - MulRan KAIST03, 21 keyframes ~1.2 m apart (OS1-64): SC-A-LOAM's SLAM poses as reference;
   no stamps (keyframes are not evenly timed); config/odometry.yaml.
 - synthetic, ground truth (gpinet_ros/learning/synthetic/sequences.py, seed 0): street16
-  (16-beam LiDAR, 9 m/s, 10 Hz; config/odometry.yaml), corridor_solid and room_solid
-  (solid-state rosette LiDAR, 70 deg field of view, 1.2 m/s, 2 Hz) and room_depth (depth
-  camera, 0.7 m/s, 10 Hz): the indoor profile (its voxels suit rooms; odometry.yaml's 0.5 m
-  voxels and 2 m minimum range leave a corridor scan with under 100 points).
+  (16-beam LiDAR, 9 m/s, 10 Hz) and street_solid (solid-state rosette LiDAR, 70 deg field of
+  view, ~5k points, carried at 1.4 m/s, 2 Hz): config/odometry.yaml; corridor_solid and
+  room_solid (the same LiDAR walked at 1.2 m/s, 2 Hz) and room_depth (depth camera, 0.7 m/s,
+  10 Hz): the indoor profile (its voxels suit rooms; odometry.yaml's 0.5 m voxels and 2 m
+  minimum range leave a corridor scan with under 100 points).
 Columns: end drift = error of the last published pose in the first scan's frame, % of the
 reference path (and its rotation); worst step = largest error of a published step (between
 consecutive published scans) against the reference; failed = scans with nothing published
@@ -533,8 +534,8 @@ def per_sensor(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--sequences', default='kitti,mulran,street16,corridor_solid,room_solid,'
-                                          'room_depth')
+    p.add_argument('--sequences', default='kitti,mulran,street16,street_solid,corridor_solid,'
+                                          'room_solid,room_depth')
     p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                    help='config field for gpinet_ros, e.g. --set acceptance.free_space=false')
     p.add_argument('--sweep', default='', metavar='NAME=V1,V2',
