@@ -174,9 +174,8 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.spin_once(probe, timeout_sec=max(0.0, min(next_pub, next_sample)
                                                    - time.monotonic()))
         drain = time.monotonic() + 5.0               # results of the last inputs
-        busy = (lambda: odometry and int(diag.get('pending', 0))   # noqa: E731
-                and time.monotonic() < drain + 30.0)
-        while time.monotonic() < drain or busy():
+        while time.monotonic() < drain or (odometry and int(diag.get('pending', 0))
+                                           and time.monotonic() < drain + 30.0):
             rclpy.spin_once(probe, timeout_sec=0.1)
         samples.append((time.monotonic() - t0, ps.memory_info().rss / 2 ** 20,
                         int(diag.get('pending', 0)), int(diag.get('dropped', 0))))
@@ -192,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             'dropped': int(diag.get('dropped', 0)), 'unpaired': int(diag.get('unpaired', 0)),
             'skipped': int(diag.get('skipped', 0)), 'stale': int(diag.get('stale', 0)),
             'pending_end': int(diag.get('pending', 0)),
+            'inputs_missed': int(diag.get('inputs_missed', 0)),
             'max_pending': max_pending, 'rss_after_warmup_mib': round(rss_warm, 1),
             'rss_end_mib': round(rss_end, 1), 'rss_max_mib': round(max(s[1] for s in samples), 1),
             'rss_growth_pct': round(growth, 2),
@@ -213,13 +213,14 @@ def main(argv: list[str] | None = None) -> int:
         rule = 'RSS flat within 10%, pending <= 1, results published'
         if odometry:
             counted = sum(figures[k] for k in ('processed', 'skipped', 'errors', 'stale',
-                                               'dropped', 'pending_end'))
+                                               'dropped', 'pending_end', 'inputs_missed'))
             figures['unaccounted'] = i - counted
             print(f'scans sent {i}: processed {figures["processed"]} (published '
                   f'{figures["published"]}, failed {figures["failed"]}) + dropped '
                   f'{figures["dropped"]} + skipped {figures["skipped"]} + stale '
                   f'{figures["stale"]} + errors {figures["errors"]} + pending '
-                  f'{figures["pending_end"]}: {i - counted} unaccounted')
+                  f'{figures["pending_end"]} + lost before the node (counted by it from the '
+                  f'stamps) {figures["inputs_missed"]}: {i - counted} unaccounted')
             ok = ok and figures['errors'] == 0 and counted == i
             rule += ', no error, every scan served or counted'
         print('PASS' if ok else 'FAIL', f'({rule})')

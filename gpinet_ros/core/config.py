@@ -230,7 +230,7 @@ class OdometryConfig:
                                              'implausible: register globally instead',
                                       0.0, 100000.0)
     max_gap_periods: float = _param(2.5, 'stamps further apart than this many sensor periods '
-                                         '(the shortest spacing of the last accepted scans; '
+                                         '(the median spacing of the last accepted scans; '
                                          'odometry.scan_period until two are known) mean '
                                          'dropped scans or a pause: register globally first; '
                                          '0 = never', 0.0, 1e6)

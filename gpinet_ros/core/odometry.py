@@ -264,13 +264,15 @@ class OdometryEstimator:
         return ''
 
     def _period(self) -> float:
-        """The sensor's scan spacing: the shortest of the last accepted steps (a drop or a
-        pause only lengthens one), with odometry.scan_period in the running until two are
-        known (the first spacing may already hide a drop)."""
+        """The spacing of the scans this estimator gets: the median of the last accepted
+        steps (one drop or pause does not move it; a consumer that keeps only the newest scan
+        while busy gets them further apart, and that is its normal spacing, not a gap), the
+        shorter of the first one and odometry.scan_period until two are known (the first
+        spacing may already hide a drop)."""
         seen = list(self._spacings)
         if len(seen) < 2:
-            seen.append(self.config.odometry.scan_period)
-        return min(seen)
+            return min(seen + [self.config.odometry.scan_period])
+        return float(np.median(seen))
 
     def _implausible(self, T: np.ndarray, dt: float | None) -> str:
         odo = self.config.odometry
