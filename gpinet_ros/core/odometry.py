@@ -200,7 +200,8 @@ class OdometryEstimator:
             track_why = outcome.message
         outcome = glob if glob is not None else self._try_global(current, timings)
         if outcome.accepted:
-            outcome = self._confirm_global(current, outcome, prior, timings)
+            fresh = not self._failures and not self._gap(dt)
+            outcome = self._confirm_global(current, outcome, prior if fresh else None, timings)
         if outcome.accepted:
             # 'global' only where no tracking could be expected (start, reset, tracking off)
             start = self._velocity is None or not odo.track
@@ -257,11 +258,14 @@ class OdometryEstimator:
             return f'{self._failures} scan(s) failed since the last accepted one'
         if self._velocity is None and odo.constant_velocity:
             return 'no motion estimate yet (start or reset)'
-        period = self._period()
-        if dt is not None and odo.max_gap_periods > 0 and dt > odo.max_gap_periods * period:
+        if self._gap(dt):
             return (f'stamp gap {dt:.3f} s > odometry.max_gap_periods {odo.max_gap_periods:g} '
-                    f'x the {period:.3f} s scan spacing')
+                    f'x the {self._period():.3f} s scan spacing')
         return ''
+
+    def _gap(self, dt: float | None) -> bool:
+        k = self.config.odometry.max_gap_periods
+        return dt is not None and k > 0 and dt > k * self._period()
 
     def _period(self) -> float:
         """The spacing of the scans this estimator gets: the median of the last accepted
@@ -307,19 +311,27 @@ class OdometryEstimator:
         timings['track_icp'] = timings.get('track_icp', 0.0) + 1e3 * (time.perf_counter() - t0)
         return tr
 
-    def _confirm_global(self, current: CloudFeatures, glob: OdometryStep, prior: np.ndarray,
-                        timings: dict) -> OdometryStep:
+    def _confirm_global(self, current: CloudFeatures, glob: OdometryStep,
+                        prior: np.ndarray | None, timings: dict) -> OdometryStep:
         """A verified global step under effort.sure_confidence needs a second opinion too:
         tracking from the prior (which the global step does not use) must land within
-        effort.distinct_deg / distinct_m of it. A sure one, or one with tracking off, stands."""
+        effort.distinct_deg / distinct_m of it. A stale prior (None: after a failed scan or a
+        stamp gap) gives none: an unsure global pose near it may be wrong in the same way
+        (scans from opposite sides of a symmetric room both read as no motion). A sure one,
+        or one with tracking off, stands."""
         eff = self.config.effort
         if glob.confidence >= eff.sure_confidence or not self.config.odometry.track:
             return glob
+        unsure = (f'unsure global pose (confidence {glob.confidence:.2f} < '
+                  f'effort.sure_confidence {eff.sure_confidence:g})')
+        if prior is None:
+            return OdometryStep(self.pose, False, 'global',
+                                f'{unsure} without a second opinion: the prior is stale (a '
+                                'failed scan or a stamp gap since the last accepted one)',
+                                result=glob.result, verification=glob.verification)
         tr = self._icp(current, prior, timings)
         d = pose_errors(tr.transform, glob.transform) if np.isfinite(tr.transform).all() \
             else (float('inf'), float('inf'))
-        unsure = (f'unsure global pose (confidence {glob.confidence:.2f} < '
-                  f'effort.sure_confidence {eff.sure_confidence:g})')
         if d[0] <= eff.distinct_deg and d[1] <= eff.distinct_m:
             glob.second_opinion = 'tracking'
             glob.message += (f'; {unsure}: tracking from the prior agrees ({d[0]:.2f} deg / '

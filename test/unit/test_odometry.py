@@ -283,3 +283,22 @@ def test_an_unsure_wrong_global_pose_is_not_published(outdoor, kitti_scans):
     assert step.accepted and step.path == 'track', step.message
     re, te = pose_errors(step.pose, ref['1_to_0'])
     assert re < 0.5 and te < 0.15, (re, te)
+
+
+def test_after_a_failed_scan_an_unsure_global_pose_has_no_second_opinion(
+        outdoor, kitti_scans, rng):
+    """The prior is stale after a failure: it cannot confirm an unsure global pose (right or
+    wrong), so that pose is refused; tracking from the prior, verified, serves the scan."""
+    from gpinet_ros.core.odometry import OdometryStep
+
+    scans, ref = kitti_scans
+    odo = OdometryEstimator(outdoor)
+    odo.update(scans[0], 0.0)
+    odo.update(scans[1], 0.1)
+    assert not odo.update(rng.uniform(-30, 30, (20000, 3)), 0.2).accepted
+    odo._try_global = lambda current, timings: OdometryStep(
+        odo.pose, True, 'global', 'forced', transform=ref['2_to_1'], confidence=0.6,
+        step_covariance=np.eye(6) * 1e-4)
+    step = odo.update(scans[2], 0.3)
+    assert 'prior is stale' in step.message, step.message
+    assert step.accepted and step.path == 'recovered' and 'tracking' in step.message
