@@ -6,9 +6,9 @@
 pair (default): the node with config/outdoor.yaml, the bundled KITTI scans resampled to
 ``--points`` points on both inputs (source = scan i, target = scan i-1, same stamp).
 odometry: the node with config/odometry.yaml (its default local map), fed the synthetic 16-beam
-street sequence (learning/synthetic/sequences.py, 120 scans at 10 Hz) driven forward and back
-again, over and over, with stamps at ``--rate`` Hz: a trajectory without jumps, except the
-turnarounds, where the car reverses within one scan.
+street sequence (learning/synthetic/sequences.py, 120 scans at 10 Hz) over and over with
+stamps at ``--rate`` Hz, the node's reset service called before each new pass (the street is
+no loop: the next pass starts a new trajectory at the origin).
 Publishes at ``--rate`` Hz for ``--minutes`` (or ``--duration`` seconds) and samples once a
 second the node's resident memory (psutil) and its pending / dropped counts (/diagnostics).
 Prints the end-to-end latency percentiles (publish -> result received), the node's own
@@ -46,12 +46,18 @@ def _scans(points: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
-def _street_loop() -> list[np.ndarray]:
-    """The synthetic 16-beam street scans forward, then backward (no repeated end scan)."""
+def _street() -> list[np.ndarray]:
+    """The synthetic 16-beam street scans (float32, as a driver publishes them)."""
     from gpinet_ros.learning.synthetic.sequences import street16
 
-    scans = [s.astype(np.float32) for s in street16().scans]
-    return scans + scans[-2:0:-1]
+    return [s.astype(np.float32) for s in street16().scans]
+
+
+def _settled(diag: dict) -> bool:
+    """Every scan the node received is handled (per its last /diagnostics)."""
+    keys = ('processed', 'skipped', 'errors', 'stale', 'dropped')
+    done = sum(int(diag.get(k, 0)) for k in keys)
+    return bool(diag) and not int(diag.get('pending', 0)) and done == int(diag.get('received', -1))
 
 
 def _percentiles(values: list[float]) -> str:
@@ -92,11 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
+    from std_srvs.srv import Trigger
 
     from gpinet_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz_to_cloud
     from gpinet_ros.ros.process import node_command, start_node, stop_node
 
-    scans = _street_loop() if odometry else _scans(args.points)
+    scans = _street() if odometry else _scans(args.points)
     clouds = [xyz_to_cloud(s, 'velodyne') for s in scans]
     log = args.log or f'/tmp/gpinet_soak_{os.getpid()}.log'
     proc = start_node(node_command(args.params, {'qos.reliable': True,
@@ -130,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         probe.create_subscription(TransformStamped, 'transform', on_transform, 10)
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    reset = probe.create_client(Trigger, 'gpinet_register/reset') if odometry else None
+    resets = 0
     ps = psutil.Process(proc.pid)
     samples: list[tuple[float, float, int, int]] = []     # (t, rss MiB, pending, dropped)
     code = 1
@@ -140,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'node did not come up; see {log}', file=sys.stderr)
                 return 1
             rclpy.spin_once(probe, timeout_sec=0.1)
-        what = (f'street scans ({len(scans)} in a loop)' if odometry
+        what = (f'street scans ({len(scans)} per pass)' if odometry
                 else f'{args.points}-point pairs')
         print(f'node up (pid {proc.pid}); publishing {what} at {args.rate:g} Hz for '
               f'{args.duration:g} s', flush=True)
@@ -149,9 +158,19 @@ def main(argv: list[str] | None = None) -> int:
         while time.monotonic() - t0 < args.duration:
             now = time.monotonic()
             if now >= next_pub:
+                if reset is not None and i and i % len(clouds) == 0:     # a new pass
+                    # the node done with the last pass first: a reset discards a pending scan
+                    until = time.monotonic() + 15.0
+                    while time.monotonic() < until and not _settled(diag):
+                        rclpy.spin_once(probe, timeout_sec=0.05)
+                    future = reset.call_async(Trigger.Request())
+                    until = time.monotonic() + 10.0
+                    while not future.done() and time.monotonic() < until:
+                        rclpy.spin_once(probe, timeout_sec=0.05)
+                    resets += bool(future.done() and future.result().success)
                 i += 1
                 stamp = ns_to_stamp(int(1e9 * 1000 + i * period * 1e9))
-                src, tgt = clouds[i % len(clouds)], clouds[(i - 1) % len(clouds)]
+                src, tgt = clouds[(i - odometry) % len(clouds)], clouds[(i - 1) % len(clouds)]
                 src.header.stamp = tgt.header.stamp = stamp
                 sent[stamp_to_ns(stamp)] = time.monotonic()
                 if not odometry:
@@ -192,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
             'skipped': int(diag.get('skipped', 0)), 'stale': int(diag.get('stale', 0)),
             'pending_end': int(diag.get('pending', 0)),
             'inputs_missed': int(diag.get('inputs_missed', 0)),
+            'resets': resets,
             'max_pending': max_pending, 'rss_after_warmup_mib': round(rss_warm, 1),
             'rss_end_mib': round(rss_end, 1), 'rss_max_mib': round(max(s[1] for s in samples), 1),
             'rss_growth_pct': round(growth, 2),
