@@ -20,7 +20,8 @@ agree_m), since ICP from two starts meeting in one minimum says the minimum does
 the prior, or else when the verified global estimate, which uses no prior, agrees within
 effort.distinct_deg / distinct_m. Otherwise tracking is rejected for this scan. A global step
 under sure_confidence (pair mode's checks let it through) is published only when tracking
-from the prior lands within effort.distinct_deg / distinct_m of it.
+from the prior lands within effort.distinct_deg / distinct_m of it, and not at all after a
+failed scan or a stamp gap, when the prior is stale.
 
 Paths of an OdometryStep: 'origin' (first scan), 'track', 'global' (start, reset or tracking
 off), 'recovered' (the global step, or tracking as a last resort, after tracking failed, a
