@@ -53,11 +53,14 @@ def _street() -> list[np.ndarray]:
     return [s.astype(np.float32) for s in street16().scans]
 
 
-def _settled(diag: dict) -> bool:
-    """Every scan the node received is handled (per its last /diagnostics)."""
+def _settled(diag: dict, sent: int) -> bool:
+    """Every scan sent has reached the node (or been counted lost) and is handled, per its
+    last /diagnostics."""
     keys = ('processed', 'skipped', 'errors', 'stale', 'dropped')
     done = sum(int(diag.get(k, 0)) for k in keys)
-    return bool(diag) and not int(diag.get('pending', 0)) and done == int(diag.get('received', -1))
+    received = int(diag.get('received', -1))
+    seen = received + int(diag.get('inputs_missed', 0)) >= sent
+    return bool(diag) and seen and not int(diag.get('pending', 0)) and done == received
 
 
 def _percentiles(values: list[float]) -> str:
@@ -161,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
                 if reset is not None and i and i % len(clouds) == 0:     # a new pass
                     # the node done with the last pass first: a reset discards a pending scan
                     until = time.monotonic() + 15.0
-                    while time.monotonic() < until and not _settled(diag):
+                    while time.monotonic() < until and not _settled(diag, i):
                         rclpy.spin_once(probe, timeout_sec=0.05)
                     future = reset.call_async(Trigger.Request())
                     until = time.monotonic() + 10.0
