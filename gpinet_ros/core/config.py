@@ -239,16 +239,27 @@ class OdometryConfig:
     max_rotation_rate: float = _param(180.0, 'a tracked rotation faster than this (deg/s) is '
                                              'implausible: register globally instead',
                                       0.0, 100000.0)
-    max_scan_gap: float = _param(0.25, 'stamps further apart (s) than this mean dropped scans or '
-                                       'a pause: register globally; 0 = never', 0.0, 3600.0)
+    max_gap_periods: float = _param(2.5, 'stamps further apart than this many sensor periods '
+                                         '(the median spacing of the last accepted scans; '
+                                         'odometry.scan_period until two are known) mean '
+                                         'dropped scans or a pause: register globally first; '
+                                         '0 = never', 0.0, 1e6)
     scan_period: float = _param(0.1, 'assumed time between scans (s) when none are given '
                                      '(library use without stamps)', 1e-3, 3600.0)
     min_track_overlap: float = _param(0.5, "share of the scan's points that tracking ICP must "
                                            'match (cheap gate before verification)', 0.0, 1.0)
-    local_map_scans: int = _param(0, 'track against a local map (VGICP voxels in the odom '
-                                     'frame) of the accepted scans, voxels unseen for this '
-                                     'many scans dropped, as KISS-ICP; 0 = against the last '
-                                     'accepted scan only', 0, 10**4)
+    # 10: the lowest end drift on the 16-beam street and the depth-camera room, within 0.1% of
+    # the best on the solid-state street and MulRan, at the time of 0 (studies/local_map_default)
+    local_map_scans: int = _param(10, 'track against a local map (VGICP voxels in the odom '
+                                      'frame) of the accepted scans, voxels unseen for this '
+                                      'many scans dropped, as KISS-ICP; 0 = against the last '
+                                      'accepted scan only', 0, 10**4)
+    agree_deg: float = _param(1.0, 'second opinion on a tracked step under '
+                                   'effort.sure_confidence: a second tracking (the other '
+                                   'target and prior) must land within this rotation (deg), '
+                                   'else the global estimate must agree within '
+                                   'effort.distinct_deg / distinct_m', 0.0, 180.0)
+    agree_m: float = _param(0.2, 'the same for translation (m)', 0.0, 1000.0)
     verify_points: int = _param(2000, "points per cloud that verify a tracked scan (cost; "
                                       'the global step uses acceptance.max_verify_points)',
                                 100, 10**6)
