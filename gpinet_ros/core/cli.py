@@ -10,7 +10,7 @@ import numpy as np
 
 from .cli_common import add_set_option, parse_sets, run_command
 from .config import METHODS
-from .profiles import DEFAULT_PROFILE, PROFILES
+from .profiles import AUTO, PIPELINE_DEFAULT, PROFILES
 
 PROG = 'gpinet-register'
 
@@ -22,9 +22,10 @@ def build_parser() -> argparse.ArgumentParser:
                     'that maps SRC points into TGT\'s frame.')
     p.add_argument('src')
     p.add_argument('tgt')
-    p.add_argument('--profile', default=DEFAULT_PROFILE,
-                   help=f'{" | ".join(PROFILES)} | a YAML/params file (default: '
-                   f'{DEFAULT_PROFILE})')
+    p.add_argument('--profile', default=PIPELINE_DEFAULT,
+                   help=f'{AUTO} (scales measured on the pair, the rest from the nearest '
+                   f'preset) | {" | ".join(PROFILES)} | a YAML/params file (default: '
+                   f'{PIPELINE_DEFAULT}); fields given by a file or --set win over auto\'s')
     p.add_argument('--method', choices=METHODS,
                    help='estimator.method, the inlier scorer (default: from the profile)')
     p.add_argument('--weights', help='GPI-Net weights file (.pt) for --method gpinet')
@@ -49,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _register(args: argparse.Namespace) -> int:
-    from .config import load_config
+    from .auto import resolve_auto
+    from .config import config_from_flat, requested_flat
     from .io import read_points
     from .pipeline import Registrator
 
@@ -60,12 +62,16 @@ def _register(args: argparse.Namespace) -> int:
         overrides['estimator.weights'] = args.weights
     if args.top_k is not None:
         overrides['effort.top_k'] = args.top_k
-    config = load_config(args.profile, overrides)
+    flat = requested_flat(args.profile, overrides)
+    config = config_from_flat(flat)
     _check_outputs(args)
     src, tgt = read_points(args.src), read_points(args.tgt)
     T_gt = _read_matrix(args.gt) if args.gt else None
+    config, scale = resolve_auto(config, src, tgt, explicit=set(flat) - {'profile'})
     result = Registrator(config).register(src, tgt)
     report = {
+        'profile': config.profile,
+        'scale': scale.summary() if scale is not None else None,
         'transform': result.transform.tolist(),
         'success': result.success,
         'message': result.message,
@@ -160,6 +166,8 @@ def _plot(path: str, src: np.ndarray, tgt: np.ndarray, result) -> None:
 
 def _print_human(report: dict) -> None:
     np.set_printoptions(precision=6, suppress=True)
+    scale = report['scale']
+    print(f'scale       {scale["text"]}' if scale else f'profile     {report["profile"]}')
     print(f'method      {report["method"]}   success {report["success"]}  ({report["message"]})')
     print(f'inliers     {report["num_inliers"]} / {report["num_correspondences"]} '
           f'(ratio {report["inlier_ratio"]:.3f}, hypothesis agreement {report["agreement"]:.2f})')

@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from .profiles import DEFAULT_PROFILE, get_profile, PROFILES
+from .profiles import AUTO, get_profile, PIPELINE_DEFAULT, PIPELINE_PROFILES, PROFILES
 
 INDOOR, OUTDOOR = get_profile('indoor'), get_profile('outdoor')
 METHODS = ('gpinet', 'nsm')
@@ -260,8 +260,10 @@ class OdometryConfig:
 class GPINetConfig:
     """The whole pipeline for one profile."""
 
-    profile: str = _param(DEFAULT_PROFILE, f'defaults of one of {PROFILES} (core/profiles.py)',
-                          choices=PROFILES, read_only=True)
+    profile: str = _param(PIPELINE_DEFAULT, f"defaults of one of the presets {PROFILES}, or "
+                          f"'{AUTO}': scales measured on the first cloud(s), the rest from "
+                          'the nearest preset (core/auto.py)', choices=PIPELINE_PROFILES,
+                          read_only=True)
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     correspondences: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
@@ -274,8 +276,9 @@ class GPINetConfig:
 
     def validate(self) -> 'GPINetConfig':
         """Raise ValueError naming the first bad field; return self when all are valid."""
-        if self.profile not in PROFILES:
-            raise ValueError(f'profile = {self.profile!r} is invalid: must be one of {PROFILES}')
+        if self.profile not in PIPELINE_PROFILES:
+            raise ValueError(f'profile = {self.profile!r} is invalid: must be one of '
+                             f'{PIPELINE_PROFILES}')
         check_fields(self)
         pre, nsm = self.preprocess, self.nsm
         cross = [
@@ -313,9 +316,12 @@ def check_fields(config: Any) -> None:
 
 def profile_config(profile: str) -> GPINetConfig:
     """The built-in typed config of a profile; config/<profile>.yaml mirrors it. The field
-    defaults above are the indoor profile's; scales come from core/profiles.py."""
-    if profile == 'indoor':
+    defaults above are the indoor profile's; scales come from core/profiles.py. `auto`'s
+    fields are those placeholders until core/auto.py resolves it on the data."""
+    if profile == AUTO:
         return GPINetConfig()
+    if profile == 'indoor':
+        return GPINetConfig(profile='indoor')
     if profile == 'outdoor':
         return GPINetConfig(
             profile='outdoor',
@@ -352,7 +358,8 @@ def profile_config(profile: str) -> GPINetConfig:
                                 distinct_deg=OUTDOOR.max_rotation_deg,
                                 distinct_m=OUTDOOR.max_translation_m, rival_gap=0.25),
         )
-    raise ValueError(f'unknown profile {profile!r}: choose one of {PROFILES} or a YAML file')
+    raise ValueError(f'unknown profile {profile!r}: choose one of {PIPELINE_PROFILES} or a '
+                     'YAML file')
 
 
 # --- flattening, overrides and YAML ------------------------------------------------------------
@@ -463,7 +470,7 @@ def config_from_flat(flat: Mapping[str, Any]) -> GPINetConfig:
 
     Names outside the core's sections (node-only keys such as ``mode``) are ignored here.
     """
-    base = profile_config(str(flat.get('profile', DEFAULT_PROFILE)))
+    base = profile_config(str(flat.get('profile', PIPELINE_DEFAULT)))
     ours = core_names()
     sections = {n.split('.')[0] for n in ours if '.' in n}
     unknown = [n for n in flat if n not in ours and n.split('.')[0] in sections]
@@ -472,18 +479,26 @@ def config_from_flat(flat: Mapping[str, Any]) -> GPINetConfig:
     return with_overrides(base, {k: v for k, v in flat.items() if k in ours}).validate()
 
 
-def load_config(source: str | Path = DEFAULT_PROFILE,
+def load_config(source: str | Path = PIPELINE_DEFAULT,
                 overrides: Mapping[str, Any] | None = None) -> GPINetConfig:
     """A profile name or a YAML/params file, then dotted overrides; validated."""
+    return config_from_flat(requested_flat(source, overrides))
+
+
+def requested_flat(source: str | Path = PIPELINE_DEFAULT,
+                   overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The dotted fields a user asked for: a profile name or a YAML/params file's keys, then
+    the overrides. Under `auto` these are the fields that win over the measured ones."""
     text = str(source)
-    if text in PROFILES:
+    if text in PIPELINE_PROFILES:
         flat: dict[str, Any] = {'profile': text}
     elif text.endswith(('.yaml', '.yml')) or Path(text).exists():
         flat = read_params_file(text)
     else:
-        raise ValueError(f'unknown profile {text!r}: choose one of {PROFILES} or a YAML file')
+        raise ValueError(f'unknown profile {text!r}: choose one of {PIPELINE_PROFILES} or a '
+                         'YAML file')
     flat.update(overrides or {})
-    return config_from_flat(flat)
+    return flat
 
 
 def parse_override(text: str) -> tuple[str, Any]:

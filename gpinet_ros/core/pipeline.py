@@ -20,6 +20,7 @@ from .correspondences import correspondence_xyz, match_features
 from .decision import Attempt, Candidate, decide, decision_params
 from .features import CloudFeatures, compute_features, with_keypoints
 from .geometry import inlier_labels
+from .profiles import AUTO
 from .hypotheses import (distinct, distinct_order, estimate_pose, InlierScorer, load_scorer,
                          refine_hypothesis, same_mode, score_gap)
 from .refine import icp_within_correction
@@ -31,6 +32,9 @@ class Registrator:
     """Registers one source cloud to one target cloud with a fixed config."""
 
     def __init__(self, config: GPINetConfig, scorer: InlierScorer | None = None) -> None:
+        if config.profile == AUTO:
+            raise ValueError("profile 'auto' is resolved on the data first "
+                             '(core.auto.resolve_auto(config, src_points, tgt_points))')
         self.config = config.validate()
         self.fallback_reason = ''
         self.verify_params = verify_params(config)      # loads and checks the model file

@@ -9,6 +9,7 @@ tuning in core.config.profile_config.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 
 # Radii that scale with the voxel grid, in voxels: a stage that looks at a neighbourhood of the
@@ -54,8 +55,16 @@ _REGISTRY = {p.name: p for p in (
             icp_distance_voxels=2.0),
 )}
 
-PROFILES = tuple(_REGISTRY)
-DEFAULT_PROFILE = 'indoor'
+PROFILES = tuple(_REGISTRY)       # the presets: tuned parameter sets with shipped models
+DEFAULT_PROFILE = 'indoor'        # the preset of training and evaluation when none is named
+# `auto`: no preset of its own. The pipeline's metric scales come from the data (the cloud
+# scale of core/sensor.py, as named multiples) and everything else from the preset nearest to
+# that scale (core/auto.py resolve_auto). Resolved on the first cloud(s), the config's profile
+# is that preset's name: shipped weights, verification model and success thresholds are the
+# presets' own. The default of the pipeline (gpinet-register, gpinet-odometry, the node).
+AUTO = 'auto'
+PIPELINE_PROFILES = (AUTO,) + PROFILES
+PIPELINE_DEFAULT = AUTO
 
 
 def get_profile(name: str) -> Profile:
@@ -64,6 +73,13 @@ def get_profile(name: str) -> Profile:
         return _REGISTRY[name]
     except (KeyError, TypeError):
         raise ValueError(f'unknown profile {name!r}: choose one of {PROFILES}') from None
+
+
+def nearest_preset(scale: float) -> Profile:
+    """The preset whose voxel is nearest to `scale` (m) on a log scale: a ratio, not a
+    difference, says how far apart two metric scales are. Between indoor (0.05 m) and outdoor
+    (0.5 m) the boundary is their geometric mean, 0.158 m."""
+    return min(_REGISTRY.values(), key=lambda p: abs(math.log(scale / p.voxel_size)))
 
 
 def success_thresholds(profile: str, max_rotation_deg: float | None = None,

@@ -27,9 +27,11 @@ def test_every_user_reads_the_registry(name):
 
 def test_names_and_default_are_one_tuple():
     field = {f.name: f for f in dataclasses.fields(GPINetConfig)}['profile']
-    assert field.metadata['choices'] is profiles.PROFILES and pairs.PROFILES is profiles.PROFILES
-    assert GPINetConfig() == profile_config(profiles.DEFAULT_PROFILE)
+    assert field.metadata['choices'] is profiles.PIPELINE_PROFILES
+    assert pairs.PROFILES is profiles.PROFILES
+    assert GPINetConfig() == profile_config(profiles.PIPELINE_DEFAULT)
     assert profiles.PROFILES == ('indoor', 'outdoor')
+    assert profiles.PIPELINE_PROFILES == ('auto', 'indoor', 'outdoor')
 
 
 def test_unknown_profile_names_the_choices():
