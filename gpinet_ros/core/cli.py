@@ -166,8 +166,6 @@ def _plot(path: str, src: np.ndarray, tgt: np.ndarray, result) -> None:
 
 def _print_human(report: dict) -> None:
     np.set_printoptions(precision=6, suppress=True)
-    scale = report['scale']
-    print(f'scale       {scale["text"]}' if scale else f'profile     {report["profile"]}')
     print(f'method      {report["method"]}   success {report["success"]}  ({report["message"]})')
     print(f'inliers     {report["num_inliers"]} / {report["num_correspondences"]} '
           f'(ratio {report["inlier_ratio"]:.3f}, hypothesis agreement {report["agreement"]:.2f})')
@@ -193,6 +191,8 @@ def _print_human(report: dict) -> None:
               f'translation {100 * report["translation_error_m"]:.2f} cm')
     stages = ', '.join(f'{k} {v:.0f}' for k, v in report['timings_ms'].items())
     print(f'timings ms  {stages}')
+    scale = report['scale']
+    print(f'scale       {scale["text"]}' if scale else f'profile     {report["profile"]}')
 
 
 if __name__ == '__main__':
