@@ -9,7 +9,7 @@
     mode: 'odometry'  # 'pair' (source_points + target_points) or 'odometry' (points)
     odom_frame: 'odom'  # odometry frame (REP 105)
     base_frame: ''  # odometry child frame, e.g. base_link; '' = the cloud's frame
-    sensor_to_base: ''  # pose of the cloud frame in base_frame, 'x y z roll pitch yaw' (m, rad) or 'x y z qx qy qz qw'; '' = look it up on /tf (tf2_ros), else identity
+    sensor_to_base: ''  # pose of the cloud frame in base_frame, 'x y z roll pitch yaw' (m, rad) or 'x y z qx qy qz qw'; '' = look it up on TF (tf2_ros; without it /tf_static read directly, needs tf2_msgs), else identity
     publish_tf: false  # odometry mode: broadcast odom -> child frame on /tf (needs tf2_msgs); off by default so that a sensor frame never gets a second parent
     publish_aligned: false  # pair mode: publish aligned_points (the source cloud in the target frame)
     diagnostics_period: 1.0  # seconds between /diagnostics messages

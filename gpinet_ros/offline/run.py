@@ -30,10 +30,10 @@ import numpy as np
 
 from gpinet_ros.core.cli_common import add_set_option, parse_sets, run_command
 from gpinet_ros.core.io import SUFFIXES
-from gpinet_ros.core.profiles import PROFILES
+from gpinet_ros.core.profiles import AUTO, PIPELINE_DEFAULT, PROFILES
 
 PROG = 'gpinet-odometry'
-PROFILE = 'outdoor'             # the odometry is tuned for spinning LiDAR
+PROFILE = PIPELINE_DEFAULT      # auto: scales from the first scan, the nearest preset's rest
 EXTRAS = ('evo', 'matplotlib', 'tqdm')
 MAP_BATCH = 50                  # published scans between re-voxelisations of the map
 
@@ -68,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='scans per second, for stamps of folders (and KITTI without '
                         'times.txt): scan n at n / rate (default 10)')
     p.add_argument('--profile', default=PROFILE,
-                   help=f'{" | ".join(PROFILES)} | a YAML/params file (default: {PROFILE})')
+                   help=f'{AUTO} (scales measured on the first scan) | {" | ".join(PROFILES)} | '
+                        f'a YAML/params file (default: {PROFILE}); fields given by a file or '
+                        "--set win over auto's")
     add_set_option(p, 'odometry.local_map_scans=20')
     p.add_argument('--out', help='output folder (default: a new folder under '
                                  './gpinet_results/)')
@@ -114,12 +116,14 @@ def _out_folder(args: argparse.Namespace) -> Path:
 
 
 def _command(args: argparse.Namespace) -> int:
-    from gpinet_ros.core.config import load_config
+    from gpinet_ros.core.config import config_from_flat, requested_flat
     from gpinet_ros.offline.sources import open_source
     from gpinet_ros.offline.trajectory import read_reference
 
     _check_extras()
-    config = load_config(args.profile, parse_sets(args.set))
+    flat = requested_flat(args.profile, parse_sets(args.set))
+    config = config_from_flat(flat)
+    args.explicit = set(flat) - {'profile'}
     source = open_source(args.data, args.topic, args.rate)
     if args.gt:     # fail before the run: a bad file or a KITTI file of the wrong length
         read_reference(args.gt, np.arange(source.count, dtype=np.float64), source.calibration)
@@ -130,21 +134,20 @@ def _command(args: argparse.Namespace) -> int:
     out = _out_folder(args)
     print(f'{PROG}: {source.description}: {source.count} scans; profile {config.profile}; '
           f'results in {out}', flush=True)
-    rows, map_cloud = _odometry(source, config, args)
-    return _write_results(out, rows, config, source, args, map_cloud)
+    rows, map_cloud, config, scale = _odometry(source, config, args)
+    return _write_results(out, rows, config, source, args, map_cloud, scale)
 
 
-def _odometry(source, config, args: argparse.Namespace) -> tuple[list[ScanRow], object]:
-    """Every scan of the source through OdometryEstimator.update(), in order."""
+def _odometry(source, config, args: argparse.Namespace):
+    """Every scan of the source through OdometryEstimator.update(), in order; profile auto
+    is resolved on the first readable scan. (rows, map, config used, ScaleReport or None)."""
     from tqdm import tqdm
 
+    from gpinet_ros.core.auto import resolve_auto
     from gpinet_ros.core.odometry import OdometryEstimator
     from gpinet_ros.core.pipeline import Registrator
 
-    estimator = OdometryEstimator(Registrator(config))
-    if estimator.registrator.fallback_reason:
-        print(f'{PROG}: warning: {estimator.registrator.fallback_reason}', file=sys.stderr)
-    map_cloud = _Map(config, args.map_voxel) if args.map else None
+    estimator, map_cloud, scale = None, None, None
     rows: list[ScanRow] = []
     bar = tqdm(source.scans(), total=source.count, desc=PROG, unit='scan',
                disable=args.no_progress, file=sys.stderr, dynamic_ncols=True)
@@ -155,6 +158,15 @@ def _odometry(source, config, args: argparse.Namespace) -> tuple[list[ScanRow], 
             bar.write(f'{PROG}: warning: scan {scan.name} unreadable, skipped: {scan.error}',
                       file=sys.stderr)
             continue
+        if estimator is None:           # the first readable scan: resolve auto, then start
+            config, scale = resolve_auto(config, scan.points, explicit=args.explicit)
+            if scale is not None:
+                bar.write(f'{PROG}: scale: {scale.text()}', file=sys.stderr)
+            estimator = OdometryEstimator(Registrator(config))
+            if estimator.registrator.fallback_reason:
+                bar.write(f'{PROG}: warning: {estimator.registrator.fallback_reason}',
+                          file=sys.stderr)
+            map_cloud = _Map(config, args.map_voxel) if args.map else None
         try:
             step = estimator.update(scan.points, scan.stamp, scan.times)
         except ValueError as exc:       # an unusable cloud or a stamp out of order
@@ -168,7 +180,7 @@ def _odometry(source, config, args: argparse.Namespace) -> tuple[list[ScanRow], 
             map_cloud.add(scan.points, step.pose)
         bar.set_postfix_str(step.path)
     bar.close()
-    return rows, map_cloud
+    return rows, map_cloud, config, scale
 
 
 class _Map:
@@ -213,7 +225,7 @@ def _write_scans_csv(path: Path, rows: list[ScanRow]) -> None:
 
 
 def _write_results(out: Path, rows: list[ScanRow], config, source, args: argparse.Namespace,
-                   map_cloud) -> int:
+                   map_cloud, scale=None) -> int:
     import yaml
 
     from gpinet_ros.core.io import write_points
@@ -223,8 +235,12 @@ def _write_results(out: Path, rows: list[ScanRow], config, source, args: argpars
 
     published = [r for r in rows if r.accepted]
     _write_scans_csv(out / 'scans.csv', rows)
-    (out / 'config.yaml').write_text(yaml.safe_dump(dataclasses.asdict(config),
-                                                    sort_keys=False))
+    # the resolved config (profile auto: the preset and the measured scales), so that
+    # `--profile config.yaml` repeats the run; the scale report as a comment above it
+    head = ''.join(f'# {line}\n' for line in yaml.safe_dump(
+        {'scale': scale.summary()}, sort_keys=False).splitlines()) if scale else ''
+    (out / 'config.yaml').write_text(head + yaml.safe_dump(dataclasses.asdict(config),
+                                                           sort_keys=False))
     if not published:
         print(f'{PROG}: no scan could be registered; see {out / "scans.csv"}', file=sys.stderr)
         return 1
@@ -245,6 +261,8 @@ def _write_results(out: Path, rows: list[ScanRow], config, source, args: argpars
         write_points(args.map, cloud)
         print(f'{PROG}: map {args.map}: {len(cloud)} points ({map_cloud.voxel:g} m voxels)')
     print(summary_table(rows, metrics))
+    if scale is not None:
+        print(f'scale: {scale.text()}')
     print(f'{PROG}: wrote {", ".join(sorted(p.name for p in out.iterdir()))} in {out}')
     return 0
 

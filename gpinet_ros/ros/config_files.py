@@ -1,10 +1,13 @@
-"""Write config/{indoor,outdoor,odometry}.yaml from the dataclasses (no rclpy needed).
+"""Write config/{indoor,outdoor,odometry,auto,odometry_auto}.yaml from the dataclasses
+(no rclpy needed).
 
     python -m gpinet_ros.ros.config_files [config_dir]
 
 Node-only keys (NodeConfig, with their descriptions as comments) come first, then the core's
 sections exactly as ``profile_config(profile)`` has them; floats are written as 1.0 because a
-double ROS parameter refuses an integer. test/ros/test_params.py checks the files stay 1:1.
+double ROS parameter refuses an integer. A file of profile ``auto`` lists no core field: every
+core field a params file gives wins over the measured ones (core/auto.py), so it lists only the
+ones its user means. test/ros/test_params.py checks the files stay 1:1.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import sys
 from typing import Any
 
 from gpinet_ros.core.config import profile_config
+from gpinet_ros.core.profiles import AUTO
 from gpinet_ros.ros.node_config import NodeConfig
 
 # file stem -> (title, node config, core profile)
@@ -24,6 +28,10 @@ FILES = {
     'outdoor': ('Outdoor LiDAR pair registration (KITTI-like scans).', NodeConfig(), 'outdoor'),
     'odometry': ('Outdoor LiDAR scan-to-scan odometry (KITTI-like scans).',
                  NodeConfig(mode='odometry'), 'outdoor'),
+    'auto': ('Pair registration of any sensor: scales measured on the first pair.',
+             NodeConfig(), AUTO),
+    'odometry_auto': ('Scan-to-scan odometry of any LiDAR: scales measured on the first scan.',
+                      NodeConfig(mode='odometry'), AUTO),
 }
 
 
@@ -55,12 +63,14 @@ def params_yaml(title: str, node_cfg: NodeConfig, profile: str) -> str:
              '# `python -m gpinet_ros.ros.config_files`. Keyed /** so that it applies under any',
              '# node name and namespace (-r __node:=lidar_odom, namespace:=car1). Node-only keys',
              '# first (gpinet_ros/ros/node_config.py); the core sections below mirror',
-             f"# gpinet_ros.core.config.profile_config('{profile}') 1:1. Write floats as 1.0.",
+             f"# gpinet_ros.core.config.profile_config('{profile}') 1:1. Write floats as 1.0."
+             if profile != AUTO else
+             '# profile auto: no core field below, each one given here wins over the measured.',
              '/**:', '  ros__parameters:']
     _emit(node_cfg, 4, lines, comments=True)
     core = profile_config(profile)
     lines.append(f'    profile: {_scalar(core.profile)}')
-    for f in dataclasses.fields(core):
+    for f in dataclasses.fields(core) if profile != AUTO else ():
         value = getattr(core, f.name)
         if dataclasses.is_dataclass(value):
             lines.append(f'    {f.name}:')

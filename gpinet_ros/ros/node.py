@@ -15,6 +15,16 @@ gaps), the latest outcome (message, stamp_ns of the input it is about, confidenc
 times, latency_ms) and standing notes (frames, last_dropped_input, last_unpaired_input,
 last_missed_input). The status is named after the node's actual (remapped) name.
 doc/bad_input.md lists what each bad input gives.
+
+Profile ``auto`` (the default): the worker resolves it (core/auto.py) on the first pair (pair
+mode) or the first scan (odometry) and keeps that config until ~/reset, after which the next
+input resolves it again. The core fields given in a params file or by ``-p`` (and those set at
+run time) win over the measured ones. Resolution logs the scale once and sets the scale
+parameters to the values in use, so that ``ros2 param get`` tells the truth; ``profile`` stays
+``auto`` (read-only, what was asked for) and /diagnostics carries ``scale`` (the report),
+``scale_m`` and ``preset`` (the resolved profile). Until then the parameters hold the
+placeholders of profile_config('auto') and /diagnostics says ``scale: auto, resolved on the
+first input``.
 """
 
 from __future__ import annotations
@@ -37,14 +47,17 @@ import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from gpinet_ros.core.config import flatten, with_overrides
+from gpinet_ros.core.auto import resolve_auto
+from gpinet_ros.core.config import flatten, get_field, with_overrides
 from gpinet_ros.core.device import check_device
+from gpinet_ros.core.profiles import AUTO
 from gpinet_ros.core.geometry import invert
 from gpinet_ros.ros.conversions import (cloud_point_times, cloud_to_xyz, matrix_to_odometry,
                                         matrix_to_transform, stamp_to_ns, xyz_to_cloud)
@@ -56,8 +69,8 @@ from gpinet_ros.ros.node_config import NODE_NAME, Topics
 from gpinet_ros.ros.outputs import (diagnostics_array, fill_twist, odometry_values,
                                     transform_covariance)
 from gpinet_ros.ros.params import (apply_updates, cli_overrides, declare_config,
-                                   missing_params_file, params_files, unchanged_read_only,
-                                   unmatched_params_files)
+                                   given_core_params, missing_params_file, params_files,
+                                   unchanged_read_only, unmatched_params_files)
 from gpinet_ros.ros.transport import apply_transport_profile
 
 # OpenMP (small_gicp, Open3D, torch) threads that sleep when idle instead of spinning: on a
@@ -129,7 +142,8 @@ class GPINetNode(Node):
         self._worker = threading.Thread(target=self._work, name='gpinet_worker', daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f'{self._name} ready: mode {self._cfg.mode}, profile {self._core.profile}, '
+            f'{self._name} ready: mode {self._cfg.mode}, profile {self._core.profile}'
+            f'{" (scales and preset from the first input)" if self._scale_due else ""}, '
             f'estimator {self._registrator.method} on {self._core.estimator.device}, '
             f'{"reliable" if self._cfg.qos.reliable else "best-effort"} inputs')
 
@@ -141,6 +155,10 @@ class GPINetNode(Node):
                 f'selects this node ({self._name}), so none of its values applied; key it '
                 "'/**:' or by the node's name")
         self._core, self._cfg = declare_config(self, cli=cli_overrides(argv))  # before torch
+        self._requested = self._core            # profile auto: resolved on the first input
+        self._given = given_core_params(self)   # these win over auto's
+        self._scale_due = self._core.profile == AUTO
+        self._resolving = False                 # the worker is setting the resolved values
         self._fallback = ''
         try:
             check_device(self._core.estimator.device)
@@ -150,12 +168,22 @@ class GPINetNode(Node):
             self._fallback = f'{exc}; running network-free on the CPU (fallback_to_nsm)'
             self._core = with_overrides(self._core, {'estimator.method': 'nsm',
                                                      'estimator.device': 'cpu'})
+            self._requested = with_overrides(self._requested, {'estimator.method': 'nsm',
+                                                               'estimator.device': 'cpu'})
         from gpinet_ros.core.pipeline import Registrator
 
         self._Registrator = Registrator
-        self._registrator = Registrator(self._core)
+        # auto: the placeholder preset checks weights and device at start; the worker builds
+        # the resolved one on the first input
+        self._registrator = Registrator(self._placeholder(self._core))
         self._fallback = '; '.join(x for x in (self._fallback,
                                                self._registrator.fallback_reason) if x)
+
+    @staticmethod
+    def _placeholder(core: Any) -> Any:
+        """An unresolved auto config as the preset whose values its placeholders are
+        (profile_config('auto') holds indoor's, core/config.py)."""
+        return with_overrides(core, {'profile': 'indoor'}) if core.profile == AUTO else core
 
     # --- setup -----------------------------------------------------------------------------------
     def _make_io(self) -> None:
@@ -318,8 +346,15 @@ class GPINetNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params: list) -> None:
+        if self._resolving:                         # the worker's own: already in effect
+            return
         base = self._wanted_core
         core, cfg = apply_updates(base, self._cfg, params)
+        core_names = set(flatten(base))
+        given = {p.name: p.value for p in params if p.name in core_names}
+        if given:                                   # set at run time: wins over auto's too
+            self._given |= set(given)
+            self._requested = with_overrides(self._requested, given)
         self._cfg = cfg
         if self._cfg.mode == 'pair':
             with self._lock:
@@ -383,7 +418,9 @@ class GPINetNode(Node):
         if core is self._core:
             return
         old = self._registrator
-        self._registrator = self._Registrator(core, scorer=old.scorer)
+        run = self._placeholder(core)               # auto: changed before the first input
+        same = old.config.profile == run.profile    # shipped weights are the preset's
+        self._registrator = self._Registrator(run, scorer=old.scorer if same else None)
         self._odometry.registrator = self._registrator  # the trajectory is kept
         self._core = core
         self._tgt_cache = None                          # its features used the old settings
@@ -391,6 +428,30 @@ class GPINetNode(Node):
     def _reset_state(self) -> None:
         self._odometry.reset()
         self._tgt_cache = None
+        self._scale_due = self._requested.profile == AUTO     # re-resolved on the next input
+
+    def _resolve_scale(self, *clouds: np.ndarray) -> None:
+        """Profile auto: resolve the config on these clouds (once until ~/reset), log the
+        scale, set the parameters to the values in use and note it for /diagnostics."""
+        if not self._scale_due:
+            return
+        core, report = resolve_auto(self._requested, *clouds, explicit=self._given)
+        self._scale_due = False
+        self._wanted_core = core
+        self._apply_pending_core()
+        changed = [Parameter(name, value=get_field(core, name))
+                   for name, value in flatten(core).items()
+                   if name != 'profile' and self.has_parameter(name)
+                   and self.get_parameter(name).value != value]
+        self._resolving = True
+        try:
+            self.set_parameters(changed)
+        finally:
+            self._resolving = False
+        with self._lock:
+            self._notes.update(scale=report.text(), scale_m=report.scale, preset=report.preset)
+        self.get_logger().info(f'scale: {report.text()} ({len(changed)} parameters set to '
+                               'the values in use)')
 
     def _run_pair(self, job: _Job) -> None:
         src_msg, tgt_msg = job.msgs
@@ -401,7 +462,9 @@ class GPINetNode(Node):
         if reused:
             tgt_f = self._tgt_cache[1]                  # latched map: features computed once
         else:
-            tgt_f = self._features(self._convert(tgt_msg, 'target', limit), 'target')
+            tgt_xyz = self._convert(tgt_msg, 'target', limit)
+            self._resolve_scale(src_xyz, tgt_xyz)
+            tgt_f = self._features(tgt_xyz, 'target')
             self._tgt_cache = (tgt_msg, tgt_f)
         convert_ms = 1e3 * (time.perf_counter() - t0)
         src_f = self._features(src_xyz, 'source')
@@ -438,6 +501,10 @@ class GPINetNode(Node):
         xyz = self._convert(msg, 'scan', self._core.preprocess.max_points)
         times = cloud_point_times(msg) if self._core.odometry.deskew else None
         convert_ms = 1e3 * (time.perf_counter() - t0)
+        try:
+            self._resolve_scale(xyz)
+        except ValueError as exc:
+            raise ValueError(f'scan cloud: {exc}') from None
         stamp_ns = stamp_to_ns(msg.header.stamp)
         try:
             step = self._odometry.update(xyz, stamp_ns * 1e-9, times)
@@ -569,6 +636,8 @@ class GPINetNode(Node):
                           inputs_missed=sum(g.missed for g in self._gaps))
             if self._cfg.mode == 'pair':
                 values['unpaired'] = self._pairer.unpaired
+            if self._scale_due:
+                values['scale'] = 'auto, resolved on the first input'
             values.update(self._notes)
             last = dict(self._last)
         level, message = last.pop('level'), last.pop('message')

@@ -23,7 +23,8 @@ from rclpy.parameter import Parameter
 import yaml
 
 from gpinet_ros.core.config import _coerce as coerce_value
-from gpinet_ros.core.config import flatten, GPINetConfig, profile_config, PROFILES
+from gpinet_ros.core.config import flatten, GPINetConfig, profile_config
+from gpinet_ros.core.profiles import PIPELINE_PROFILES
 from gpinet_ros.core.config import with_overrides
 from gpinet_ros.ros.node_config import NodeConfig
 
@@ -128,8 +129,9 @@ def declare_config(node: Node, node_default: NodeConfig | None = None,
     node_values = _declare(node, node_specs)
     profile_spec, = (s for s in specs(GPINetConfig()) if s.name == 'profile')
     profile = _declare(node, [profile_spec])['profile']
-    if profile not in PROFILES:
-        raise ValueError(f'profile = {profile!r} is invalid: must be one of {PROFILES}')
+    if profile not in PIPELINE_PROFILES:
+        raise ValueError(f'profile = {profile!r} is invalid: must be one of '
+                         f'{PIPELINE_PROFILES}')
     core_specs = [s for s in specs(profile_config(profile)) if s.name != 'profile']
     core_values = _declare(node, core_specs)
     defaults = {s.name: s.default for s in node_specs + core_specs + [profile_spec]}
@@ -147,6 +149,13 @@ def declare_config(node: Node, node_default: NodeConfig | None = None,
     core = with_overrides(profile_config(profile), core_values).validate()
     node_cfg = with_overrides(node_default, node_values).validate()
     return core, node_cfg
+
+
+def given_core_params(node: Node) -> set[str]:
+    """The core fields given to the node (params file, ``-p``): under profile ``auto`` they
+    win over the measured ones (core/auto.py)."""
+    names = set(flatten(GPINetConfig())) - {'profile'}
+    return names & set(getattr(node, '_parameter_overrides', {}) or {})
 
 
 def apply_updates(core: GPINetConfig, node_cfg: NodeConfig, params: Iterable[Parameter]

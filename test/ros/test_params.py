@@ -11,17 +11,21 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from gpinet_ros.core.config import flatten, profile_config, read_params_file  # noqa: E402
 from gpinet_ros.ros.node_config import NodeConfig  # noqa: E402
-from gpinet_ros.ros.params import apply_updates, declare_config, specs  # noqa: E402
+from gpinet_ros.ros.params import (apply_updates, declare_config, given_core_params,  # noqa: E402,E501
+                                   specs)
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.mark.parametrize('name, mode, profile', [('indoor', 'pair', 'indoor'),
                                                  ('outdoor', 'pair', 'outdoor'),
-                                                 ('odometry', 'odometry', 'outdoor')])
+                                                 ('odometry', 'odometry', 'outdoor'),
+                                                 ('auto', 'pair', 'auto'),
+                                                 ('odometry_auto', 'odometry', 'auto')])
 def test_yaml_mirrors_dataclasses(name, mode, profile):
     flat = read_params_file(REPO / 'config' / f'{name}.yaml')
-    expected = {**flatten(NodeConfig(mode=mode)), **flatten(profile_config(profile))}
+    core = flatten(profile_config(profile)) if profile != 'auto' else {'profile': 'auto'}
+    expected = {**flatten(NodeConfig(mode=mode)), **core}   # auto: no core field given
     assert flat == expected, 'regenerate: python -m gpinet_ros.ros.config_files'
     for key, value in flat.items():      # types too: 1.0 for doubles, never a bare 1
         assert type(value) is type(expected[key]), key
@@ -41,7 +45,8 @@ def _node(ros_context, overrides=None, args=None):
 
 def test_defaults_and_profile(ros_context):
     node = _node(ros_context)
-    assert declare_config(node) == (profile_config('indoor'), NodeConfig())
+    assert declare_config(node) == (profile_config('auto'), NodeConfig())
+    assert given_core_params(node) == set()
     d = node.describe_parameter('nsm.inlier_threshold')
     assert d.floating_point_range and d.floating_point_range[0].from_value > 0 and d.description
     assert node.describe_parameter('mode').read_only
@@ -51,6 +56,15 @@ def test_defaults_and_profile(ros_context):
     node = _node(ros_context, {'profile': 'outdoor', 'mode': 'odometry'})
     core, cfg = declare_config(node)
     assert core == profile_config('outdoor') and cfg.mode == 'odometry'
+    node.destroy_node()
+
+
+def test_auto_params_file_gives_only_what_it_names(ros_context):
+    node = _node(ros_context, args=['--params-file', str(REPO / 'config' / 'auto.yaml'),
+                                    '-p', 'features.fpfh_radius:=1.5'])
+    core, cfg = declare_config(node)
+    assert core.profile == 'auto' and core.features.fpfh_radius == 1.5
+    assert given_core_params(node) == {'features.fpfh_radius'}     # wins over auto's
     node.destroy_node()
 
 
