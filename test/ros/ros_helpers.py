@@ -121,9 +121,9 @@ def record_row(group: str, case: str, expected: str, observed: str) -> None:
         f.write(json.dumps(row) + '\n')
 
 
-def serve_pair_node(name: str, overrides: dict, log):
-    """Generator for a module fixture: the node in pair mode (indoor.yaml + overrides) as its
-    own process and a probe with source/target publishers and transform, correspondences,
+def serve_pair_node(name: str, overrides: dict, log, params: str = 'indoor.yaml'):
+    """Generator for a module fixture: the node in pair mode (config/<params> + overrides) as
+    its own process and a probe with source/target publishers and transform, correspondences,
     aligned_points and /diagnostics collectors; yields the probe, then stops the node and
     asserts exit code 0."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -133,7 +133,7 @@ def serve_pair_node(name: str, overrides: dict, log):
 
     from gpinet_ros.ros.process import node_command, start_node, stop_node
 
-    proc = start_node(node_command(REPO / 'config' / 'indoor.yaml',
+    proc = start_node(node_command(REPO / 'config' / params,
                                    {'qos.reliable': True, **overrides}), log_path=log)
     probe = Probe(name)
     qos = reliable_qos()
