@@ -108,7 +108,8 @@ def _check_run(out_dir: Path, printed: str, gt: Path, gt_stamps=None) -> np.ndar
 
 
 def test_kitti_folder_with_tum_reference_and_map(tmp_path, capsys):
-    from gpinet_ros.core.config import load_config
+    from gpinet_ros.core.auto import SCALE_FIELDS
+    from gpinet_ros.core.config import flatten, load_config
     from gpinet_ros.core.io import read_points
 
     out = tmp_path / 'results'
@@ -116,7 +117,13 @@ def test_kitti_folder_with_tum_reference_and_map(tmp_path, capsys):
                                    '--map', tmp_path / 'map.ply')
     assert code == 0, err
     _check_run(out, printed, CLIP / 'poses_tum.txt')
-    assert load_config(out / 'config.yaml') == load_config('outdoor')    # the config used
+    # the config used: profile auto resolved on the first scan (the outdoor preset, the
+    # measured scales), written so that --profile config.yaml repeats the run
+    used, outdoor = flatten(load_config(out / 'config.yaml')), flatten(load_config('outdoor'))
+    assert used['profile'] == 'outdoor' and 0.3 < used['preprocess.voxel_size'] < 0.7
+    assert {k: v for k, v in used.items() if k not in SCALE_FIELDS} == \
+        {k: v for k, v in outdoor.items() if k not in SCALE_FIELDS}
+    assert 'scale: auto' in printed and 'preset outdoor' in (out / 'config.yaml').read_text()
     cloud = read_points(tmp_path / 'map.ply')
     assert len(cloud) > 1000 and np.ptp(cloud[:, 0]) > 50              # the scans, in one
 
