@@ -1,12 +1,14 @@
 """Profile auto against the right preset on the bundled pairs: scale, decision, error, time.
 
-    python -m benchmarks.bench_auto [--out results/bench_auto.md]
+    python -m benchmarks.bench_auto [--out results/bench_auto.md] [--classes spin16,solid_state]
 
 Pairs: data/pairs.json (3DMatch, KITTI), MulRan keyframes 8 -> 4 and 16 -> 12 (SLAM reference,
 data/README.md) and the Livox pair (no truth). Each pair runs under `auto` (the default: scale
 measured, nearest preset) and under the preset its data belongs to, alternately in the same
 process; ms is wall time of resolve_auto + Registrator.register (features included), one run,
-on whatever load the machine has: compare within a row only.
+on whatever load the machine has: compare within a row only. --classes adds one row per
+synthetic sensor class (learning/sensor_sets.py, test split, synthetic pairs only): decisions
+under auto and under the class's preset (no observability ruling: bench_sensors has it).
 """
 
 from __future__ import annotations
@@ -60,18 +62,58 @@ def _run(profile: str, src: np.ndarray, tgt: np.ndarray, T):
     return scale, verdict, ms
 
 
+def _class_counts(name: str, profile: str) -> str:
+    """'acc-ok a, acc-wrong w, refused r of n (median ms)' of one class under `profile`."""
+    from gpinet_ros.learning.sensor_sets import synthetic_pairs
+
+    counts, ms = {'acc-ok': 0, 'acc-wrong': 0, 'refused': 0, 'input refused': 0}, []
+    for pair in synthetic_pairs(name, 'test'):
+        t0 = time.perf_counter()
+        try:
+            config, _ = resolve_auto(load_config(profile), pair.src, pair.tgt)
+            result = Registrator(config).register(pair.src, pair.tgt)
+        except ValueError:
+            counts['input refused'] += 1
+            continue
+        finally:
+            ms.append(1e3 * (time.perf_counter() - t0))
+        if not result.success:
+            counts['refused'] += 1
+            continue
+        right = pair.T_target_source is not None and all(
+            e < m for e, m in zip(result.errors(pair.T_target_source),
+                                  success_thresholds(config.profile)))
+        counts['acc-ok' if right else 'acc-wrong'] += 1
+    return f'{", ".join(f"{k} {v}" for k, v in counts.items())} ({np.median(ms):.0f} ms)'
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog='bench_auto', description=__doc__.splitlines()[0])
     p.add_argument('--out', default='', help='also write the table to this file')
+    p.add_argument('--classes', default='', help='sensor classes to add (comma-separated)')
+    p.add_argument('--no-pairs', action='store_true', help='skip the bundled pairs')
     args = p.parse_args(argv)
     lines = ['| pair | auto: scale (m) -> preset | auto: decision | auto ms | preset | '
              'preset: decision | preset ms |', '|---|---|---|---|---|---|---|']
-    for name, src_path, tgt_path, T, preset in _pairs():
+    for name, src_path, tgt_path, T, preset in () if args.no_pairs else _pairs():
         src, tgt = read_points(src_path), read_points(tgt_path)
         a_scale, a_verdict, a_ms = _run('auto', src, tgt, T)
         _, p_verdict, p_ms = _run(preset, src, tgt, T)
         lines.append(f'| {name} | {a_scale} | {a_verdict} | {a_ms:.0f} | {preset} | '
                      f'{p_verdict} | {p_ms:.0f} |')
+        print(lines[-1], flush=True)
+    if args.classes:
+        from gpinet_ros.learning.sensor_sets import CLASSES
+
+        lines += ['', '| class (test split, synthetic) | pairs (positives) | auto | preset | '
+                  'preset: decisions |', '|---|---|---|---|---|']
+    for name in filter(None, args.classes.split(',')):
+        cls = CLASSES[name]
+        positives = sum(c for _, _, c in cls.plan)
+        auto = _class_counts(name, 'auto')
+        preset = _class_counts(name, cls.profile)
+        lines.append(f'| {name} | {positives + cls.no_overlap} ({positives}) | {auto} | '
+                     f'{cls.profile} | {preset} |')
         print(lines[-1], flush=True)
     text = '\n'.join(lines) + '\n'
     if args.out:

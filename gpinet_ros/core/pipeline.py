@@ -20,9 +20,9 @@ from .correspondences import correspondence_xyz, match_features
 from .decision import Attempt, Candidate, decide, decision_params
 from .features import CloudFeatures, compute_features, with_keypoints
 from .geometry import inlier_labels
-from .profiles import AUTO
 from .hypotheses import (distinct, distinct_order, estimate_pose, InlierScorer, load_scorer,
                          refine_hypothesis, same_mode, score_gap)
+from .profiles import AUTO
 from .refine import icp_within_correction
 from .result import Hypothesis, RegistrationResult
 from .verification import Verification, verify, verify_params

@@ -1,7 +1,8 @@
 """Dotted ROS parameters generated from the config dataclasses, plus validated runtime updates.
 
 ``declare_config(node)`` walks ``dataclasses.fields`` of NodeConfig and of the core's
-GPINetConfig (defaults of the profile named by the ``profile`` parameter) and declares every
+GPINetConfig (defaults of the profile named by the ``profile`` parameter; ``auto``'s are
+placeholders the node replaces on the first input, node.py) and declares every
 leaf (``mode``, ``sync.slop``, ``nsm.inlier_threshold`` ...) with a descriptor: type, range,
 description and read-only flag. Nothing is declared by hand, so a field added to a dataclass is a
 parameter at once. ``apply_updates`` turns a parameter change into new configs, or a ValueError
@@ -24,8 +25,8 @@ import yaml
 
 from gpinet_ros.core.config import _coerce as coerce_value
 from gpinet_ros.core.config import flatten, GPINetConfig, profile_config
-from gpinet_ros.core.profiles import PIPELINE_PROFILES
 from gpinet_ros.core.config import with_overrides
+from gpinet_ros.core.profiles import PIPELINE_PROFILES
 from gpinet_ros.ros.node_config import NodeConfig
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
