@@ -93,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--classes', default='', help='sensor classes to add (comma-separated)')
     p.add_argument('--no-pairs', action='store_true', help='skip the bundled pairs')
     args = p.parse_args(argv)
-    lines = ['| pair | auto: scale (m) -> preset | auto: decision | auto ms | preset | '
-             'preset: decision | preset ms |', '|---|---|---|---|---|---|---|']
+    lines = [] if args.no_pairs else [
+        '| pair | auto: scale (m) -> preset | auto: decision | auto ms | preset | '
+        'preset: decision | preset ms |', '|---|---|---|---|---|---|---|']
     for name, src_path, tgt_path, T, preset in () if args.no_pairs else _pairs():
         src, tgt = read_points(src_path), read_points(tgt_path)
         a_scale, a_verdict, a_ms = _run('auto', src, tgt, T)
