@@ -92,7 +92,9 @@ def test_worker_exception_is_logged_and_node_keeps_serving(ros_context, threedma
     from gpinet_ros.ros.handoff import StampPairer
     from gpinet_ros.ros.node import GPINetNode
 
-    node = GPINetNode(parameter_overrides=[Parameter('markers.enabled', value=False)])
+    # a preset: under auto the first pair would replace the patched registrator
+    node = GPINetNode(parameter_overrides=[Parameter('markers.enabled', value=False),
+                                           Parameter('profile', value='indoor')])
     try:
         real = node._registrator.register_features
         calls = []
