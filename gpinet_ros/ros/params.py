@@ -1,7 +1,8 @@
 """Dotted ROS parameters generated from the config dataclasses, plus validated runtime updates.
 
 ``declare_config(node)`` walks ``dataclasses.fields`` of NodeConfig and of the core's
-GPINetConfig (defaults of the profile named by the ``profile`` parameter) and declares every
+GPINetConfig (defaults of the profile named by the ``profile`` parameter; ``auto``'s are
+placeholders the node replaces on the first input, node.py) and declares every
 leaf (``mode``, ``sync.slop``, ``nsm.inlier_threshold`` ...) with a descriptor: type, range,
 description and read-only flag. Nothing is declared by hand, so a field added to a dataclass is a
 parameter at once. ``apply_updates`` turns a parameter change into new configs, or a ValueError
@@ -23,8 +24,9 @@ from rclpy.parameter import Parameter
 import yaml
 
 from gpinet_ros.core.config import _coerce as coerce_value
-from gpinet_ros.core.config import flatten, GPINetConfig, profile_config, PROFILES
+from gpinet_ros.core.config import flatten, GPINetConfig, profile_config
 from gpinet_ros.core.config import with_overrides
+from gpinet_ros.core.profiles import PIPELINE_PROFILES
 from gpinet_ros.ros.node_config import NodeConfig
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
@@ -128,8 +130,9 @@ def declare_config(node: Node, node_default: NodeConfig | None = None,
     node_values = _declare(node, node_specs)
     profile_spec, = (s for s in specs(GPINetConfig()) if s.name == 'profile')
     profile = _declare(node, [profile_spec])['profile']
-    if profile not in PROFILES:
-        raise ValueError(f'profile = {profile!r} is invalid: must be one of {PROFILES}')
+    if profile not in PIPELINE_PROFILES:
+        raise ValueError(f'profile = {profile!r} is invalid: must be one of '
+                         f'{PIPELINE_PROFILES}')
     core_specs = [s for s in specs(profile_config(profile)) if s.name != 'profile']
     core_values = _declare(node, core_specs)
     defaults = {s.name: s.default for s in node_specs + core_specs + [profile_spec]}
@@ -147,6 +150,13 @@ def declare_config(node: Node, node_default: NodeConfig | None = None,
     core = with_overrides(profile_config(profile), core_values).validate()
     node_cfg = with_overrides(node_default, node_values).validate()
     return core, node_cfg
+
+
+def given_core_params(node: Node) -> set[str]:
+    """The core fields given to the node (params file, ``-p``): under profile ``auto`` they
+    win over the measured ones (core/auto.py)."""
+    names = set(flatten(GPINetConfig())) - {'profile'}
+    return names & set(getattr(node, '_parameter_overrides', {}) or {})
 
 
 def apply_updates(core: GPINetConfig, node_cfg: NodeConfig, params: Iterable[Parameter]
