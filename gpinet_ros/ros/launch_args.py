@@ -37,7 +37,7 @@ class Argument:
 
 
 ARGUMENTS = (
-    Argument('config', 'indoor', f'shipped parameters: {" | ".join(CONFIGS)} '
+    Argument('config', 'auto', f'shipped parameters: {" | ".join(CONFIGS)} '
              '(config/<name>.yaml); ignored when params_file is given'),
     Argument('params_file', '', "your own ROS params file instead of `config` "
              "('' = config/<config>.yaml)"),

@@ -73,7 +73,7 @@ def test_show_args_has_plain_defaults_and_descriptions():
 
 def test_resolution_of_the_arguments(tmp_path):
     r = resolve({}, CONFIG_DIR, env={})
-    assert r.params_file == str(CONFIG_DIR / 'indoor.yaml') and not r.rviz
+    assert r.params_file == str(CONFIG_DIR / 'auto.yaml') and not r.rviz
     assert r.fastdds_profile == str(CONFIG_DIR / 'fastdds_large_messages.xml')
     mine = tmp_path / 'mine.yaml'
     mine.write_text('/**:\n  ros__parameters: {}\n')
