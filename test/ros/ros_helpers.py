@@ -131,7 +131,7 @@ def serve_pair_node(name: str, overrides: dict, log, params: str = 'indoor.yaml'
     from sensor_msgs.msg import PointCloud2
     from visualization_msgs.msg import MarkerArray
 
-    from gpinet_ros.ros.process import node_command, start_node, stop_node
+    from gpinet_ros.ros.process import node_command, start_node
 
     proc = start_node(node_command(REPO / 'config' / params,
                                    {'qos.reliable': True, **overrides}), log_path=log)
@@ -143,11 +143,19 @@ def serve_pair_node(name: str, overrides: dict, log, params: str = 'indoor.yaml'
     probe.markers = probe.collect(MarkerArray, 'correspondences')
     probe.aligned = probe.collect(PointCloud2, 'aligned_points')
     probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
+    yield from serve_probe(proc, probe, log, lambda: (
+        probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
+        and probe.node.count_publishers('transform')), 'node discovery')
+
+
+def serve_probe(proc, probe, log, ready, what):
+    """Generator for a fixture: waits until the node process is ready (or has exited), yields
+    the probe, then stops the node and asserts exit code 0."""
+    from gpinet_ros.ros.process import stop_node
+
     probe.proc, probe.log = proc, log
     try:
-        probe.spin_until(lambda: proc.poll() is not None or (
-            probe.src.get_subscription_count() and probe.tgt.get_subscription_count()
-            and probe.node.count_publishers('transform')), START_TIMEOUT, 'node discovery')
+        probe.spin_until(lambda: proc.poll() is not None or ready(), START_TIMEOUT, what)
         assert proc.poll() is None, log.read_text()[-2000:]
         yield probe
     finally:

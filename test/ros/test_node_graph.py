@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from ros_helpers import (diagnostics_values, log_lines, Probe, REPO,  # noqa: E402
-                         reliable_qos, RESULT_TIMEOUT, START_TIMEOUT)
+                         reliable_qos, RESULT_TIMEOUT, serve_probe, START_TIMEOUT)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 PARAMS = REPO / 'config' / 'odometry.yaml'
@@ -27,7 +27,6 @@ def odom_node(ros_context, tmp_path_factory):
     from sensor_msgs.msg import PointCloud2
 
     from gpinet_ros.ros.process import installed_executable, node_command, start_node
-    from gpinet_ros.ros.process import stop_node
 
     log = tmp_path_factory.mktemp('graph') / 'node.log'
     proc = start_node(node_command(PARAMS, {'qos.reliable': True},
@@ -36,17 +35,8 @@ def odom_node(ros_context, tmp_path_factory):
     probe.odom = probe.collect(Odometry, 'odometry', reliable_qos(50))
     probe.diags = probe.collect(DiagnosticArray, '/diagnostics')
     probe.points = probe.node.create_publisher(PointCloud2, 'points', reliable_qos())
-    probe.proc, probe.log = proc, log
-    try:
-        probe.spin_until(lambda: proc.poll() is not None or (
-            probe.points.get_subscription_count() and any(
-                diagnostics_values(m, NAME) for m in probe.diags)), START_TIMEOUT, 'the node')
-        assert proc.poll() is None, log.read_text()[-2000:]
-        yield probe
-    finally:
-        probe.node.destroy_node()
-        code = stop_node(proc)
-    assert code == 0, f'exit code {code}\n{log.read_text()[-3000:]}'
+    yield from serve_probe(proc, probe, log, lambda: probe.points.get_subscription_count() and any(
+        diagnostics_values(m, NAME) for m in probe.diags), 'the node')
 
 
 def _status(probe, pred, what, timeout=RESULT_TIMEOUT):
