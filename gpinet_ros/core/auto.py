@@ -29,7 +29,7 @@ import numpy as np
 
 from .config import flatten, get_field, GPINetConfig, profile_config, with_overrides
 from .profiles import AUTO, nearest_preset
-from .sensor import measure_sensor, RANGE_DIVISOR, scales_from, SPACING_MULTIPLE
+from .sensor import cloud_scale, measure_sensor, RANGE_DIVISOR, scales_from, SPACING_MULTIPLE
 
 VOXEL = 'preprocess.voxel_size'
 
@@ -118,7 +118,7 @@ def measure_scale(points: np.ndarray, what: str) -> CloudScale:
     except ValueError as exc:
         raise ValueError(f'profile auto: cannot measure the scale of the {what} cloud: '
                          f'{exc}{hint}') from None
-    scale = max(SPACING_MULTIPLE * model.spacing, model.far_range / RANGE_DIVISOR)
+    scale = cloud_scale(model)
     if not (math.isfinite(scale) and scale > 0):
         raise ValueError(f'profile auto: the {what} cloud has no measurable scale (spacing '
                          f'{model.spacing:g} m, far range {model.far_range:g} m: all points '
