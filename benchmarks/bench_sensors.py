@@ -6,9 +6,11 @@
 
 Pairs: gpinet_ros.learning.sensor_sets (synthetic pairs per class at walking / driving
 speeds plus the bundled real pairs of the class). Per pair the full pipeline runs
-(Registrator.register) under the class's preset (outdoor for LiDARs, indoor for cameras)
-unless --profile names one for all. A pose is correct within the profile's success
-thresholds (indoor 15 deg / 0.3 m, outdoor 5 deg / 0.6 m).
+(Registrator.register) under the default profile `auto`, resolved on each pair as
+gpinet-register resolves it, or under one preset for all (--profile indoor|outdoor), or under
+the class's preset (--profile '': outdoor for LiDARs, indoor for cameras). A pose is correct
+within the (resolved) profile's success thresholds (indoor 15 deg / 0.3 m, outdoor 5 deg /
+0.6 m).
 
 Columns: acc-ok / acc-wrong (accepted correct / wrong, no-overlap acceptances counted wrong);
 rej-ok: refused positives that count as correct refusals by the ruling of issue 26: 'unobs'
@@ -29,6 +31,7 @@ from collections import Counter
 
 import numpy as np
 
+from gpinet_ros.core.auto import resolve_auto
 from gpinet_ros.core.cli_common import add_set_option, parse_sets
 from gpinet_ros.core.config import profile_config, with_overrides
 from gpinet_ros.core.pipeline import Registrator
@@ -60,15 +63,31 @@ def _measures(res) -> str:
             f'{m.get("tight_share", float("nan")):.2f} confidence {v.confidence:.3f}')
 
 
+class Registrators:
+    """One Registrator per resolved config: a preset's once, `auto` resolved on each pair
+    as gpinet-register resolves it (core.auto.resolve_auto), the overrides kept as set."""
+
+    def __init__(self, profile: str, overrides: dict) -> None:
+        self.config = with_overrides(profile_config(profile), overrides)
+        self.explicit = tuple(overrides)
+        self._made: dict = {}
+
+    def for_pair(self, src: np.ndarray, tgt: np.ndarray) -> Registrator:
+        config, _ = resolve_auto(self.config, src, tgt, explicit=self.explicit)
+        if config not in self._made:
+            self._made = {config: Registrator(config)}   # keep one: each holds its caches
+        return self._made[config]
+
+
 def run_class(name: str, split: str, profile: str, overrides: dict, log) -> dict:
-    cfg = with_overrides(profile_config(profile), overrides)
-    reg = Registrator(cfg)
-    max_deg, max_m = success_thresholds(profile)
+    regs = Registrators(profile, overrides)
     row = Counter()
     lost_rules, ms = Counter(), []
     for pair in sensor_pairs(name, split):
         t0 = time.perf_counter()
+        reg = None
         try:
+            reg = regs.for_pair(pair.src, pair.tgt)
             src, tgt = reg.features(pair.src), reg.features(pair.tgt)
             res = reg.register_features(src, tgt)
         except ValueError as exc:               # unusable input: a refusal with its reason
@@ -87,6 +106,8 @@ def run_class(name: str, split: str, profile: str, overrides: dict, log) -> dict
             row['positives'] += 1
             d_rot, d_trans = res.errors(pair.T_target_source) if res is not None else (
                 float('inf'), float('inf'))
+            max_deg, max_m = success_thresholds(
+                reg.config.profile if reg is not None else CLASSES[name].profile)
             correct = d_rot < max_deg and d_trans < max_m
             errs = f' RE {d_rot:.2f} deg TE {d_trans:.3f} m'
             if success:
@@ -139,11 +160,10 @@ def livox_line(directory: str, overrides: dict, log) -> str:
     if pair is None:
         return f'Livox pair: none under {directory}'
     lines = []
-    for profile in ('outdoor', 'indoor'):
-        reg = Registrator(with_overrides(profile_config(profile), overrides))
+    for profile in ('auto', 'outdoor', 'indoor'):
         t0 = time.perf_counter()
         try:
-            res = reg.register(*pair)
+            res = Registrators(profile, overrides).for_pair(*pair).register(*pair)
             text = (f'{"accepted" if res.success else "refused"}, t = '
                     f'{np.round(res.transform[:3, 3], 2).tolist()} | {_measures(res)} | '
                     f'{res.message}')
@@ -160,8 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument('--classes', default=','.join(CLASSES),
                     help=f'comma-separated, of {",".join(CLASSES)}')
     ap.add_argument('--split', default='test', choices=SPLITS)
-    ap.add_argument('--profile', default='', help="one preset for all classes; '' = the "
-                                                  "class's (outdoor LiDAR, indoor cameras)")
+    ap.add_argument('--profile', default='auto',
+                    help="auto (the default: scales measured per pair) or one preset for all "
+                         "classes; '' = the class's preset (outdoor LiDAR, indoor cameras)")
     ap.add_argument('--livox', default='data/livox_g3reg',
                     help="folder with the Livox source.pcd / target.pcd; '' = skip")
     add_set_option(ap, 'acceptance.max_free_space=0.1')

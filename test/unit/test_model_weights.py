@@ -155,6 +155,23 @@ def test_front_end_mismatch_warns_at_load(trained, tmp_path):
         load_weights(path)                             # no config: nothing to compare
 
 
+def test_front_end_metric_fields_match_within_tolerance():
+    """auto's measured scale lands a few percent off the preset's voxel: no warning; twice
+    the voxel, or another keypoint budget, still warns."""
+    from gpinet_ros.core.config import profile_config, with_overrides
+    from gpinet_ros.core.model.weights import front_end_mismatch, front_end_of
+
+    outdoor = profile_config('outdoor')
+    meta = {'front_end': front_end_of(outdoor)}
+    near = with_overrides(outdoor, {'preprocess.voxel_size': 0.52, 'features.fpfh_radius': 2.6})
+    assert front_end_mismatch(meta, near) == ''
+    far = with_overrides(outdoor, {'preprocess.voxel_size': 1.05})
+    assert 'voxel_size 0.5 (weights) vs 1.05' in front_end_mismatch(meta, far)
+    budget = with_overrides(outdoor, {'features.num_keypoints':
+                                      outdoor.features.num_keypoints + 1})
+    assert 'num_keypoints' in front_end_mismatch(meta, budget)
+
+
 @pytest.mark.parametrize('profile', ['indoor', 'outdoor'])
 def test_shipped_weights_front_end_matches_profile(profile):
     """The shipped weights record the front end they were trained on, and it is the profile's:

@@ -29,6 +29,20 @@ FRONT_END_FIELDS = ('preprocess.voxel_size', 'features.normal_neighbors', 'featu
                     'features.fpfh_max_nn', 'features.num_keypoints')
 
 
+# Metric fields (m) match within this relative tolerance: profile auto sets them from the
+# measured scale, which lands a few percent off a preset's round numbers on the same sensor, and
+# a neighbourhood a quarter wider or narrower holds about the same structure; beyond that the
+# descriptors' statistics drift from what the network learned.
+METRIC_FIELDS = ('preprocess.voxel_size', 'features.fpfh_radius')
+METRIC_TOLERANCE = 0.25
+
+
+def _same(name: str, recorded: Any, current: Any) -> bool:
+    if name in METRIC_FIELDS and isinstance(recorded, (int, float)) and recorded > 0:
+        return abs(current / recorded - 1.0) <= METRIC_TOLERANCE
+    return recorded == current
+
+
 class FrontEndMismatchWarning(UserWarning):
     """Weights trained on another front end than the one they are loaded for."""
 
@@ -48,7 +62,7 @@ def front_end_mismatch(meta: Mapping[str, Any], config) -> str:
         return 'the weights record no front end (trained before front ends were recorded)'
     current = front_end_of(config)
     diffs = [f'{k} {recorded[k]!r} (weights) vs {v!r} (profile)' for k, v in current.items()
-             if k in recorded and recorded[k] != v]
+             if k in recorded and not _same(k, recorded[k], v)]
     missing = [k for k in current if k not in recorded]
     if missing:
         diffs.append('not recorded: ' + ', '.join(missing))
