@@ -19,7 +19,8 @@ distinct twin verifies as well; the message says 'ambiguous'); rej-lost: refused
 positives whose returned pose was correct ('correct pose refused', by rule) or wrong ('no
 correct pose found'); no-ov: no-overlap pairs refused / all; recall = acc-ok / (positives -
 unobs - ambig). Per pair, stderr: the decision, the refusal reason's rule and the verification
-measurements that decided (free_space_violation, overlap, tight_share, confidence).
+measurements that decided (free_space_violation and its excess over the target's own
+resampling, overlap, tight_share, confidence).
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ def _measures(res) -> str:
     if v is None:
         return 'no verification'
     m = v.measurements
-    return (f'free_space {m.get("free_space_violation", float("nan")):.3f} overlap '
+    return (f'free_space {m.get("free_space_violation", float("nan")):.3f} excess '
+            f'{m.get("free_space_excess", float("nan")):.3f} overlap '
             f'{min(m.get("overlap_src", 0.0), m.get("overlap_tgt", 0.0)):.2f} tight '
             f'{m.get("tight_share", float("nan")):.2f} confidence {v.confidence:.3f}')
 

@@ -72,8 +72,8 @@
       overlap_radius: 0.1
       max_verify_points: 6000
       free_space: true
-      max_free_space: 0.1
-      free_space_bin_deg: 1.0
+      max_free_space: 0.06
+      free_space_bin_deg: 0.5
     effort:
       max_attempts: 5
       max_time_ms: 120000.0

@@ -73,7 +73,7 @@
       max_verify_points: 2000
       free_space: true
       max_free_space: 0.06
-      free_space_bin_deg: 1.0
+      free_space_bin_deg: 0.5
     effort:
       max_attempts: 5
       max_time_ms: 120000.0

@@ -116,7 +116,7 @@ def _verification(v) -> dict | None:
     if v is None:
         return None
     return {'confidence': v.confidence, 'accepted': v.accepted, 'reason': v.reason,
-            'time_ms': round(v.time_ms, 2), **v.measurements}
+            'note': v.note, 'time_ms': round(v.time_ms, 2), **v.measurements}
 
 
 def _read_matrix(path: str) -> np.ndarray:
@@ -174,8 +174,10 @@ def _print_human(report: dict) -> None:
     if v and 'overlap_src' in v:
         print(f'confidence  {report["confidence"]:.3f}  (overlap {v["overlap_src"]:.2f} / '
               f'{v["overlap_tgt"]:.2f}, rmse {v["rmse"]:.3f} m, normals '
-              f'{v["normal_agreement"]:.2f}, free-space violation '
-              f'{v["free_space_violation"]:.3f}; {attempts})')
+              f'{v["normal_agreement"]:.2f}, free-space excess '
+              f'{v["free_space_excess"]:.3f}; {attempts})')
+        if v.get('note'):
+            print(f'            {v["note"]}')
     elif v:         # refused before the dense clouds were measured (pre-filter, bad pose)
         print(f'confidence  {report["confidence"]:.3f}  (not measured: {v["reason"]}; '
               f'{attempts})')

@@ -148,12 +148,19 @@ class AcceptanceConfig:
     max_verify_points: int = _param(6000, 'verification: points sampled per cloud (cost)',
                                     100, 10**6)
     free_space: bool = _param(True, 'verification: check that no source point lies in '
-                                    'space the target sensor saw through (sensor at the '
-                                    "cloud's origin: scans, depth fragments)")
-    max_free_space: float = _param(0.1, 'verification: veto when a larger share of the '
-                                        "source lies in the target's free space", 0.0, 1.0)
-    free_space_bin_deg: float = _param(1.0, "verification: bin of the target's range "
-                                            'image (degrees)', 0.1, 30.0)
+                                    'space the target sensor saw through (targets seen '
+                                    'from one viewpoint: scans, depth frames; skipped, and '
+                                    'said, for fused fragments and maps)')
+    # one value for every sensor: the excess over the target's own resampling means the same
+    # on all of them (correct calibration poses of every sensor class stay under 0.025:
+    # results/verification_calib_<profile>.json)
+    max_free_space: float = _param(0.06, 'verification: veto when the share of the source '
+                                         "in the target's free space exceeds the target's "
+                                         'own resampling by more than this', 0.0, 1.0)
+    free_space_bin_deg: float = _param(0.5, "verification: the finest bin of the target's "
+                                            'range image (degrees); the bin is twice the '
+                                            "target sensor's measured angular step",
+                                            0.1, 30.0)
 
 
 @dataclass(frozen=True)
@@ -360,9 +367,7 @@ def profile_config(profile: str) -> GPINetConfig:
             # bench_verification_outdoor_2000.txt)
             acceptance=AcceptanceConfig(min_constraint=0.015,
                                         overlap_radius=OUTDOOR.overlap_radius,
-                                        max_verify_points=2000,
-                                        # correct LiDAR poses stay under 3% (calib split)
-                                        max_free_space=0.06),
+                                        max_verify_points=2000),
             # no outdoor pose was sure and wrong on any split: the contest (4 of 113 sure LiDAR
             # pairs at 0.25, results/rival_modes.txt) is insurance, at the gap indoor first used
             effort=EffortConfig(max_seeds=300,

@@ -1,5 +1,5 @@
 """Front end: downsampled cloud, normals, FPFH descriptors for a keypoint budget, and the
-sensor's view of the cloud (its range image)."""
+sensor's view of the cloud (its sensor model, measured on the raw points, and range images)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import numpy as np
 
 from .config import GPINetConfig
 from .degeneracy import constraint_score
-from .preprocess import preprocess
+from .preprocess import cleaned_and_downsampled
 from .refine import ICPCloud, icp_cloud
+from .sensor import measure_sensor, SensorModel
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,10 @@ class CloudFeatures:
     fpfh: np.ndarray        # (K, 33) float32, L2-normalised rows
     timings_ms: dict = field(default_factory=dict)
     icp: ICPCloud | None = field(default=None, repr=False, compare=False)  # same points
+    # the finite in-range input points before the voxel grid (a reference, not a copy): what
+    # the sensor model and the free-space test's range image are measured on, because voxel
+    # centroids lie off the rays that saw the surface (results/free_space_bins.md)
+    raw: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def keypoint_xyz(self) -> np.ndarray:
@@ -40,6 +45,12 @@ class CloudFeatures:
         """Geometric constraint score (core/degeneracy.py), computed on first use; a frozen
         dataclass still takes cached_property, which writes the instance __dict__ directly."""
         return constraint_score(self.points, self.normals)
+
+    @cached_property
+    def sensor(self) -> SensorModel:
+        """The sensor model of the cloud (core/sensor.py), measured on the raw points on
+        first use (10-16 ms): a cloud whose free-space test never runs does not pay for it."""
+        return measure_sensor(self.points if self.raw is None else self.raw)
 
     @property
     def structure(self) -> np.ndarray:
@@ -70,15 +81,6 @@ class CloudFeatures:
             known[todo] = off_plane > 0.15 * np.maximum(spread, 1e-12)
         return known[rows] > 0
 
-    def range_image(self, bin_deg: float) -> np.ndarray:
-        """The cloud's coarse range image (range_image), built on first use and kept with the
-        cloud: the free-space test of every pose against this cloud as the target reads it
-        (odometry builds it ahead, OdometryEstimator.prepare_next)."""
-        images = self.__dict__.setdefault('_range_images', {})
-        if bin_deg not in images:
-            images[bin_deg] = range_image(self.points, bin_deg)
-        return images[bin_deg]
-
 
 def range_bins(p: np.ndarray, bin_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(bin index, range) of points around their frame's origin, bins of bin_deg x bin_deg
@@ -103,7 +105,8 @@ def range_image(points: np.ndarray, bin_deg: float) -> np.ndarray:
     return image
 
 
-_CACHED = ('constraint', '_structure', '_range_images')   # same cloud, same values
+# same cloud, same values
+_CACHED = ('constraint', '_structure', 'sensor', '_free_space')
 
 
 def _share_cache(src: CloudFeatures, out: CloudFeatures) -> CloudFeatures:
@@ -133,7 +136,7 @@ def prepare_cloud(points: np.ndarray, config: GPINetConfig) -> CloudFeatures:
     import time
 
     t0 = time.perf_counter()
-    xyz = preprocess(points, config.preprocess)
+    raw, xyz = cleaned_and_downsampled(points, config.preprocess)
     t1 = time.perf_counter()
     # small_gicp estimates normals and covariances in one multi-threaded pass; the same cloud
     # and KD-tree then serve ICP, so a scan is prepared once however often it is matched.
@@ -145,7 +148,7 @@ def prepare_cloud(points: np.ndarray, config: GPINetConfig) -> CloudFeatures:
     t2 = time.perf_counter()
     timings = {'preprocess': 1e3 * (t1 - t0), 'normals': 1e3 * (t2 - t1)}
     return CloudFeatures(xyz, normals, np.zeros(0, np.int64), np.zeros((0, 33), np.float32),
-                         timings, icp)
+                         timings, icp, raw)
 
 
 def add_fpfh(cloud: CloudFeatures, config: GPINetConfig) -> CloudFeatures:
@@ -160,7 +163,7 @@ def add_fpfh(cloud: CloudFeatures, config: GPINetConfig) -> CloudFeatures:
                                config)
     timings = dict(cloud.timings_ms, fpfh=1e3 * (time.perf_counter() - t0))
     return _share_cache(cloud, CloudFeatures(cloud.points, cloud.normals, keypoints, desc,
-                                             timings, cloud.icp))
+                                             timings, cloud.icp, cloud.raw))
 
 
 def describe(xyz: np.ndarray, normals: np.ndarray, budget: int,
@@ -188,4 +191,5 @@ def with_keypoints(f: CloudFeatures, budget: int, config: GPINetConfig) -> Cloud
     t0 = time.perf_counter()
     keypoints, desc = describe(f.points, f.normals, budget, config)
     return _share_cache(f, CloudFeatures(f.points, f.normals, keypoints, desc,
-                                         {'fpfh': 1e3 * (time.perf_counter() - t0)}, f.icp))
+                                         {'fpfh': 1e3 * (time.perf_counter() - t0)}, f.icp,
+                                         f.raw))

@@ -159,6 +159,7 @@ class OdometryEstimator:
         self._map = None                        # local map (odom frame) of the last scans
         self._map_scans = 0                     # scans inserted into it
         self._spacings: deque = deque(maxlen=20)  # stamp spacing of the last accepted steps
+        self._sensor = None                     # the stream's sensor model, once measured
 
     # --- public ---------------------------------------------------------------------------------
     def update(self, points: np.ndarray, stamp: float | None = None,
@@ -180,8 +181,12 @@ class OdometryEstimator:
             points = deskew(points, sweep_fraction(times, np.asarray(points)), sweep)
             timings['deskew'] = 1e3 * (time.perf_counter() - t0)
         current = prepare_cloud(points, cfg)
+        if self._sensor is not None:            # one sensor per stream: measured once (10-16 ms)
+            current.__dict__['sensor'] = self._sensor
         timings.update(current.timings_ms)
         if self._previous is None:
+            if cfg.acceptance.free_space:       # the stream's sensor model, from its first scan
+                self._sensor = current.sensor
             self._previous, self._prev_stamp = current, stamp
             self._insert(current)
             return self._step(True, 'origin', 'first scan: odometry origin', timings, t_start)
@@ -234,10 +239,10 @@ class OdometryEstimator:
 
     def prepare_next(self) -> float:
         """Build now what tracking the next scan reads from the last accepted one (its VGICP
-        voxel map, its range image for the free-space test), which update() otherwise builds
-        on first use; returns the milliseconds spent. The node calls it after publishing a
-        pose, so that this work is off the next scan's latency (the per-scan cost is the
-        same)."""
+        voxel map, its free-space view: sensor model and range image), which update()
+        otherwise builds on first use; returns the milliseconds spent. The node calls it after
+        publishing a pose, so that this work is off the next scan's latency (the per-scan
+        cost is the same)."""
         prev = self._previous
         if prev is None:
             return 0.0
@@ -246,7 +251,9 @@ class OdometryEstimator:
         if self._map is None and cfg.odometry.track:
             prev.icp.voxel_map(cfg.refine.voxel_resolution)
         if cfg.acceptance.free_space:
-            prev.range_image(cfg.acceptance.free_space_bin_deg)
+            from .verification import prepare_free_space
+
+            prepare_free_space(prev, cfg)
         return 1e3 * (time.perf_counter() - t0)
 
     # --- decisions ------------------------------------------------------------------------------

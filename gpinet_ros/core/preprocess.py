@@ -36,15 +36,21 @@ def voxel_downsample(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
 
 def preprocess(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
     """Clean, crop and downsample; ValueError when too little is left to register."""
+    return cleaned_and_downsampled(points, config)[1]
+
+
+def cleaned_and_downsampled(points: np.ndarray,
+                            config: PreprocessConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(the finite in-range points, those downsampled): preprocess, keeping the first."""
     if len(points) > config.max_points:
         raise ValueError(f'cloud has {len(points)} points, more than preprocess.max_points = '
                          f'{config.max_points}; refusing it')
-    xyz = valid_points(points, config.min_range, config.max_range)
-    if len(xyz) < config.min_points:
-        raise ValueError(f'only {len(xyz)} finite points within range '
+    clean = valid_points(points, config.min_range, config.max_range)
+    if len(clean) < config.min_points:
+        raise ValueError(f'only {len(clean)} finite points within range '
                          f'(preprocess.min_points = {config.min_points})')
-    xyz = voxel_downsample(xyz, config.voxel_size)
+    xyz = voxel_downsample(clean, config.voxel_size)
     if len(xyz) < config.min_points:
         raise ValueError(f'only {len(xyz)} points left after {config.voxel_size} m voxels '
                          f'(preprocess.min_points = {config.min_points})')
-    return xyz
+    return clean, xyz

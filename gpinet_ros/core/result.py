@@ -81,6 +81,8 @@ class RegistrationResult:
             out['verify_ms'] = round(self.verification.time_ms, 2)
             if self.verification.reason:
                 out['verify_reason'] = self.verification.reason
+            if self.verification.note:
+                out['verify_note'] = self.verification.note
         return out
 
     def errors(self, T_gt: np.ndarray) -> tuple[float, float]:

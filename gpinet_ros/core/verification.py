@@ -6,7 +6,18 @@ under a correct pose a large share of each cloud has a partner in the other at t
 noise scale, the pairs sit tight (most well inside the radius), their normals agree, and no
 source point lies in space the target sensor saw through (free space). Under a wrong pose the
 chance partners spread out over the radius, normals disagree, and structures land in free
-space. These measurements go into a small logistic model whose coefficients are fitted
+space. The free-space test reads the target's sensor model (core/sensor.py, measured on the raw
+target): its range image in the sensor's frame at bins of twice the measured angular step,
+tested only where the sensor looked, and only for a cloud seen from one viewpoint (a fused
+fragment or a map has none: the test is skipped and the verification says so). What a
+right pose's resampling alone puts into free space (the target's own voxelised points against
+its raw range image) is subtracted, so the free-space excess means the same on a 16-beam
+LiDAR, a solid-state one and a depth camera. The excess feeds the confidence like every other
+measurement, and one threshold (acceptance.max_free_space) also vetoes a pose on it alone: a
+source surface where the target sensor saw through empty space is a contradiction that no
+right pose produces beyond resampling noise, whatever else fits, and the calibration poses
+are too few to teach the logistic model that a handful of such points must outweigh a good
+overlap. The measurements go into a small logistic model whose coefficients are fitted
 offline on labelled pairs (`python -m benchmarks.fit_verification`, which writes
 weights/verification_<profile>.json with what it was fitted on); load_model reads and checks
 that file when a pipeline starts.
@@ -30,7 +41,7 @@ import numpy as np
 
 from .config import GPINetConfig
 from .degeneracy import slide_params, slide_test, SlideParams
-from .features import CloudFeatures, range_bins
+from .features import CloudFeatures, range_bins, range_image
 from .geometry import invert, transform_points
 from .refine import worker_threads
 
@@ -43,7 +54,13 @@ from .refine import worker_threads
 # 5% of the range) in front of the surface the target sensor saw: surface noise, the voxel grid
 # and a small pose error stay within that, a wrong pose's structures do not.
 FREE_SPACE_MARGIN_RADII = 2.0
-FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_violation',
+# Bins of the target's range image: twice the sensor's measured angular step (one bin holds a
+# few rays in both directions, so a surface seen leaves no empty bins between its rays), never
+# finer than acceptance.free_space_bin_deg and never coarser than this (the ring spacing of a
+# 16-beam LiDAR is 2 degrees).
+FREE_SPACE_BIN_MAX_DEG = 5.0
+FREE_SPACE_SELF_POINTS = 4000       # the target's own sample for its self-violation
+FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_excess',
                  'structure_tight_share')
 
 
@@ -119,6 +136,7 @@ class Verification:
     reason: str                  # '' when accepted, else why (with the numbers)
     measurements: dict = field(default_factory=dict)   # name -> float, see verify()
     time_ms: float = 0.0
+    note: str = ''               # what was not measured and why ('free space not tested: ...')
 
 
 def _stride_sample(n: int, limit: int) -> np.ndarray:
@@ -170,10 +188,64 @@ def free_space_violation(src_in_tgt: np.ndarray, image: np.ndarray, bin_deg: flo
     return float(ahead.mean()), tested
 
 
+@dataclass(frozen=True)
+class FreeSpaceView:
+    """The target's side of the free-space test (free_space_view), built once per cloud."""
+
+    why_not: str                    # '' when the test runs, else why it does not
+    bin_deg: float = 0.0
+    frame: np.ndarray | None = None             # the sensor model's frame (rows: its axes)
+    image: np.ndarray | None = None             # range image of the raw target in `frame`
+    self_violation: float = 0.0     # the target's voxelised points against that image
+    sensor: object = None           # the target's SensorModel (its `looked`)
+
+    def violation(self, src_in_tgt: np.ndarray, margin: float) -> tuple[float, int]:
+        """free_space_violation of source points (in the target frame) where the target
+        sensor looked, in its frame."""
+        looked = src_in_tgt[self.sensor.looked(src_in_tgt)]
+        if len(looked) == 0:
+            return 0.0, 0
+        return free_space_violation(looked @ self.frame.T, self.image, self.bin_deg, margin)
+
+
+def free_space_view(tgt: CloudFeatures, finest_bin_deg: float, margin: float) -> FreeSpaceView:
+    """The free-space test's view of a target cloud, kept with the cloud: its sensor model
+    (CloudFeatures.sensor), range image and self-violation, or why the test cannot run (no
+    viewpoint: the cloud was resampled in space, so no ray of one sensor saw its surfaces)."""
+    views = tgt.__dict__.setdefault('_free_space', {})
+    key = (finest_bin_deg, margin)
+    if key in views:
+        return views[key]
+    model = tgt.sensor
+    if not model.has_viewpoint:
+        view = FreeSpaceView(f'free space not tested: {model.why}')
+    else:
+        step = max(model.azimuth_step_deg, model.elevation_step_deg)
+        bin_deg = (min(FREE_SPACE_BIN_MAX_DEG, max(finest_bin_deg, 2.0 * step))
+                   if math.isfinite(step) else finest_bin_deg)
+        raw = tgt.points if tgt.raw is None else tgt.raw
+        image = range_image(raw @ model.frame.T, bin_deg)
+        own = np.take(tgt.points, _stride_sample(len(tgt.points), FREE_SPACE_SELF_POINTS),
+                      axis=0)
+        view = FreeSpaceView('', bin_deg, model.frame, image, 0.0, model)
+        view = FreeSpaceView('', bin_deg, model.frame, image, view.violation(own, margin)[0],
+                             model)
+    views[key] = view
+    return view
+
+
+def prepare_free_space(tgt: CloudFeatures, config: GPINetConfig) -> FreeSpaceView:
+    """Build now the free-space view verify() reads for this target under this config (the
+    odometry builds the last scan's while it waits for the next)."""
+    acc = config.acceptance
+    return free_space_view(tgt, acc.free_space_bin_deg,
+                           FREE_SPACE_MARGIN_RADII * acc.overlap_radius)
+
+
 def model_inputs(m: dict) -> np.ndarray:
     """The logistic model's inputs, in FEATURE_NAMES order, from verify()'s measurements."""
     return np.array([min(m['overlap_src'], m['overlap_tgt']), m['tight_share'],
-                     m['normal_agreement'], m['free_space_violation'],
+                     m['normal_agreement'], m['free_space_excess'],
                      m['structure_tight_share']])
 
 
@@ -255,20 +327,21 @@ def degeneracy(constraint: float, p: VerifyParams, slide: tuple[float, str] | No
 def refusals(confidence: float, m: dict, p: VerifyParams,
              degenerate: str = '') -> list[tuple[str, str]]:
     """[(rule, reason)] of a measured pose, empty when it is accepted: degenerate (the
-    degeneracy text, when given), 'free space' (more of the source in the target's free space
-    than acceptance.max_free_space), 'confidence' (under acceptance.min_confidence). m: the
-    reported (rounded) measurements."""
+    degeneracy text, when given), 'free space' (the free-space excess over the target's own
+    resampling above acceptance.max_free_space), 'confidence' (under
+    acceptance.min_confidence). m: the reported (rounded) measurements."""
     out = [('degenerate', degenerate)] if degenerate else []
-    if m['free_space_violation'] > p.max_free_space:
-        out.append(('free space', f'free-space violation {m["free_space_violation"]:.3f} > '
+    if m['free_space_excess'] > p.max_free_space:
+        out.append(('free space', f'free-space excess {m["free_space_excess"]:.3f} > '
                     f'acceptance.max_free_space {p.max_free_space} (source points where '
-                    'the target sensor saw empty space)'))
+                    'the target sensor saw empty space, beyond its own resampling: violation '
+                    f'{m["free_space_violation"]:.3f})'))
     if confidence < p.min_confidence:
         out.append(('confidence', f'confidence {confidence:.3f} < acceptance.min_confidence '
                     f'{p.min_confidence} (overlap {m["overlap_src"]:.2f}/'
                     f'{m["overlap_tgt"]:.2f}, tight {m["tight_share"]:.2f}, rmse '
                     f'{m["rmse"]:.3f} m, normals {m["normal_agreement"]:.2f}, free-space '
-                    f'violation {m["free_space_violation"]:.3f})'))
+                    f'excess {m["free_space_excess"]:.3f})'))
     return out
 
 
@@ -288,7 +361,10 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     (tight_share of the pairs whose point is off planes, CloudFeatures.structure: box-like
     rooms fit each other on their walls under wrong poses, their objects do not; only
     paired points pay for that test), free_space_violation (share of
-    source points in the target's free space; 0 when acceptance.free_space is off),
+    the source points where the target sensor looked that lie in its free space; 0 when
+    acceptance.free_space is off or the target has no viewpoint), free_space_excess (that
+    share less the target's self-violation, at least 0: the model's input), free_space_tested
+    (1 or 0; when 0, Verification.note says why),
     constraint (core/degeneracy.py, the smaller of both clouds), matched (pairs in all),
     slide_left (only for a pose under acceptance.min_constraint that passes the other tests:
     core/degeneracy.slide_test, the share of an offset along the weak motions that ICP
@@ -320,14 +396,18 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
                              if matched else 0.0),
         'structure_tight_share': ((fwd['s_tight'] + bwd['s_tight'])
                                   / max(1, fwd['s_matched'] + bwd['s_matched'])),
-        'free_space_violation': 0.0,
+        'free_space_violation': 0.0, 'free_space_excess': 0.0, 'free_space_tested': 0.0,
         'constraint': float(min(src.constraint, tgt.constraint)),
         'matched': float(matched),
     }
+    note = 'free space not tested: acceptance.free_space is off'
     if p.free_space:
-        share, _ = free_space_violation(moved_s, tgt.range_image(p.free_space_bin_deg),
-                                        p.free_space_bin_deg, FREE_SPACE_MARGIN_RADII * radius)
-        m['free_space_violation'] = share
+        view = free_space_view(tgt, p.free_space_bin_deg, FREE_SPACE_MARGIN_RADII * radius)
+        note = view.why_not
+        if not view.why_not:
+            share, _ = view.violation(moved_s, FREE_SPACE_MARGIN_RADII * radius)
+            m.update(free_space_violation=share, free_space_tested=1.0,
+                     free_space_excess=max(0.0, share - view.self_violation))
     conf = p.model.confidence(m)
     slide = None
     if (round(m['constraint'], 4) < p.min_constraint and p.slide is not None
@@ -341,4 +421,4 @@ def verify(src: CloudFeatures, tgt: CloudFeatures, T_target_source: np.ndarray,
     m = _rounded(m)
     reasons = refusals(conf, m, p, degenerate)
     return Verification(round(conf, 4), not reasons, '; '.join(r for _, r in reasons), m,
-                        1e3 * (time.perf_counter() - t0))
+                        1e3 * (time.perf_counter() - t0), note)

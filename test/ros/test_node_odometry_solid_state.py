@@ -1,11 +1,8 @@
-"""register_node (odometry, config/odometry.yaml) in its own process on a synthetic solid-state
-LiDAR sequence (issue 26: ~5k points per scan, 70 deg field of view, 0.5 s between scans):
-every scan is published, and every published step is within 1 deg / 0.15 m of the ground
-truth.
-
-The free-space veto is off here: with it, correct solid-state poses of this sequence exceed
-acceptance.max_free_space (0.061-0.094, as on issue 26's real scans) until verification's
-free-space test gets its measured sensor model; drop the override when it does."""
+"""register_node (odometry, the default config/odometry_auto.yaml, nothing tuned) in its own
+process on a synthetic solid-state LiDAR sequence (issue 26: ~5k points per scan, 70 deg field
+of view, 0.5 s between scans): every scan is published, and every published step is within
+1 deg / 0.15 m of the ground truth. The free-space test runs, from the sensor model measured on
+the stream's first scan."""
 
 import numpy as np
 import pytest
@@ -32,8 +29,8 @@ def test_solid_state_sequence_every_scan_published(ros_context, tmp_path):
 
     seq = street_solid(seed=0, scans=SCANS)
     log = tmp_path / 'node.log'
-    proc = start_node(node_command(REPO / 'config' / 'odometry.yaml',
-                                   {'qos.reliable': True, 'acceptance.free_space': False}),
+    proc = start_node(node_command(REPO / 'config' / 'odometry_auto.yaml',
+                                   {'qos.reliable': True}),
                       log_path=log)
     probe = Probe('solid_state_probe')
     try:

@@ -135,7 +135,7 @@ def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(kitti_sca
         # the last scan's VGICP map is the tracking target only without a local map
         built = cfg.refine.voxel_resolution in prev.icp.voxel_maps
         assert built or local_map_scans, (i, built)
-        assert cfg.acceptance.free_space_bin_deg in prev.__dict__['_range_images']
+        assert prev.__dict__['_free_space'], i           # the free-space view, built ahead
         # the same decisions and poses (up to the thread-order noise of small_gicp's sums)
         re, te = pose_errors(a.pose, b.pose)
         assert a.path == b.path and re < 1e-3 and te < 1e-4, (i, a.path, re, te)
@@ -145,18 +145,22 @@ def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(kitti_sca
             assert all(abs(ma[k] - mb[k]) <= 2e-3 * max(1.0, abs(ma[k])) for k in ma), (ma, mb)
 
 
-def test_free_space_from_a_cached_range_image_equals_the_direct_one(kitti_scans, rng):
-    from gpinet_ros.core.features import prepare_cloud
-    from gpinet_ros.core.features import range_image
-    from gpinet_ros.core.verification import free_space_violation
+def test_free_space_view_is_built_once_per_cloud_and_equals_the_direct_test(kitti_scans, rng):
+    from gpinet_ros.core.features import prepare_cloud, range_image
+    from gpinet_ros.core.verification import (FREE_SPACE_MARGIN_RADII, free_space_violation,
+                                              prepare_free_space)
 
     cfg = profile_config('outdoor')
     tgt = prepare_cloud(kitti_scans[0][1], cfg)
+    view = prepare_free_space(tgt, cfg)
+    assert prepare_free_space(tgt, cfg) is view             # built once per cloud
     src = tgt.points[::5] + rng.normal(0.0, 0.5, (len(tgt.points[::5]), 3))
-    direct = free_space_violation(src, range_image(tgt.points, 1.0), 1.0, 2.0)
-    cached = free_space_violation(src, tgt.range_image(1.0), 1.0, 2.0)
-    assert direct == cached and direct[1] > 0
-    assert tgt.range_image(1.0) is tgt.range_image(1.0)   # built once per cloud
+    margin = FREE_SPACE_MARGIN_RADII * cfg.acceptance.overlap_radius
+    looked = src[tgt.sensor.looked(src)]
+    direct = free_space_violation(looked @ view.frame.T,
+                                  range_image(tgt.raw @ view.frame.T, view.bin_deg),
+                                  view.bin_deg, margin)
+    assert view.violation(src, margin) == direct and direct[1] > 0
 
 
 def _forced_track(odo, transform, confidence):

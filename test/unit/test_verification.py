@@ -39,6 +39,34 @@ def test_verify_interface_and_truth(outdoor, kitti_features):
     assert v.measurements['free_space_violation'] < 0.05
 
 
+def test_a_lidar_scan_gets_the_free_space_test_from_its_sensor_model(outdoor, kitti_features):
+    """A scan has a viewpoint: the test runs where the target sensor looked, at bins from its
+    measured angular sampling, and a right pose leaves little beyond the self-violation."""
+    feats, ref = kitti_features
+    v = verify(feats[1], feats[0], ref['1_to_0'], outdoor.verify_params)
+    assert feats[0].sensor.has_viewpoint and v.note == ''
+    m = v.measurements
+    assert m['free_space_tested'] == 1.0
+    assert 0.0 <= m['free_space_excess'] <= m['free_space_violation'] < 0.05
+    view = feats[0].__dict__['_free_space']
+    (bin_deg,) = {w.bin_deg for w in view.values()}
+    step = max(feats[0].sensor.azimuth_step_deg, feats[0].sensor.elevation_step_deg)
+    finest = outdoor.config.acceptance.free_space_bin_deg
+    assert finest < 2 * step and bin_deg == pytest.approx(2 * step, rel=1e-6)
+
+
+def test_a_fused_fragment_gets_no_free_space_test_and_says_so(indoor, threedmatch_pair):
+    """A TSDF-fused fragment was resampled in space: no viewpoint, so no free-space test,
+    and the verification says why (its note, the measurement flag)."""
+    src, tgt, T = threedmatch_pair
+    fs, ft = indoor.features(src), indoor.features(tgt)
+    v = verify(fs, ft, T, indoor.verify_params)
+    assert not ft.sensor.has_viewpoint
+    assert v.measurements['free_space_tested'] == 0.0
+    assert v.measurements['free_space_violation'] == 0.0 == v.measurements['free_space_excess']
+    assert v.note.startswith('free space not tested: ') and 'viewpoint' in v.note, v.note
+
+
 @pytest.mark.parametrize('yaw_deg', [15.0, 90.0, 180.0])
 def test_verify_rejects_a_wrong_pose_after_icp(outdoor, kitti_features, yaw_deg):
     """A wrong pose, refined like the pipeline's: low confidence, reason with the numbers."""
