@@ -2,22 +2,26 @@
 
     python -m benchmarks.bench_odometry [--sequences kitti,mulran,street16,street_solid,
                                          corridor_solid,room_solid,room_depth] [--set N=V]
-                                        [--sweep NAME=V1,V2,...] [--node]
+                                        [--config auto|indoor|outdoor|presets|FILE.yaml]
+                                        [--sweep NAME=V1,V2,...] [--stages] [--node]
 
 Per sequence, scan by scan in lockstep in this process: core.odometry.OdometryEstimator
 (update() + prepare_next(), the whole per-scan cost) and then KISS-ICP 1.3 with its defaults
 (deskew off: no sequence has per-point times) on the same scan, so that both see the same
-machine load. Sequences:
+machine load. gpinet_ros runs what a user gets: config/odometry_auto.yaml (profile `auto`)
+on every sequence, resolved on the first scan by core.auto.resolve_auto as gpinet-odometry
+and the node do (the scale it measured is printed under the table). --config runs a named
+preset or a YAML file instead, on every sequence; --config presets runs the hand-picked
+presets of earlier tables (config/odometry.yaml for the LiDAR sequences and street_solid, the
+indoor profile for corridor_solid, room_solid and room_depth). Sequences:
 - KITTI clip (6 scans, HDL-64, 10 Hz): reference poses from careful ICP (~0.1 m, not ground
-  truth); config/odometry.yaml.
+  truth).
 - MulRan KAIST03, 21 keyframes ~1.2 m apart (OS1-64): SC-A-LOAM's SLAM poses as reference;
-  no stamps (keyframes are not evenly timed); config/odometry.yaml.
+  no stamps (keyframes are not evenly timed).
 - synthetic, ground truth (gpinet_ros/learning/synthetic/sequences.py, seed 0): street16
   (16-beam LiDAR, 9 m/s, 10 Hz) and street_solid (solid-state rosette LiDAR, 70 deg field of
-  view, ~5k points, carried at 1.4 m/s, 2 Hz): config/odometry.yaml; corridor_solid and
-  room_solid (the same LiDAR walked at 1.2 m/s, 2 Hz) and room_depth (depth camera, 0.7 m/s,
-  10 Hz): the indoor profile (its voxels suit rooms; odometry.yaml's 0.5 m voxels and 2 m
-  minimum range leave a corridor scan with under 100 points).
+  view, ~5k points, carried at 1.4 m/s, 2 Hz); corridor_solid and room_solid (the same LiDAR
+  walked at 1.2 m/s, 2 Hz) and room_depth (depth camera, 0.7 m/s, 10 Hz).
 Columns: end drift = error of the last published pose in the first scan's frame, % of the
 reference path (and its rotation); worst step = largest error of a published step (between
 consecutive published scans) against the reference; failed = scans with nothing published
@@ -364,12 +368,24 @@ class Track:
     truth: str                  # 'ground truth' or what the reference is
 
 
-def load_tracks(names: list[str]) -> list[Track]:
+def _config_source(choice: str, preset: str) -> str:
+    """The config a track runs: 'auto' = config/odometry_auto.yaml (the product's default),
+    'presets' = the preset that fits the sequence (config/odometry.yaml for `outdoor`), else
+    the named profile or YAML file."""
+    from gpinet_ros.core.resources import share_path
+
+    if choice == 'auto':
+        return str(share_path('config', 'odometry_auto.yaml'))
+    if choice == 'presets':
+        return str(share_path('config', 'odometry.yaml')) if preset == 'outdoor' else preset
+    return choice
+
+
+def load_tracks(names: list[str], config: str = 'auto') -> list[Track]:
     from gpinet_ros.core.io import read_points
     from gpinet_ros.core.resources import share_path
     from gpinet_ros.learning.synthetic.sequences import make_sequence
 
-    odometry_yaml = str(share_path('config', 'odometry.yaml'))
     out = []
     for name in names:
         if name == 'kitti':
@@ -378,8 +394,8 @@ def load_tracks(names: list[str]) -> list[Track]:
             ref = json.loads((data / 'reference_poses.json').read_text())['pairs']
             refs = [np.array(ref[f'{j}_to_{j - 1}']) for j in range(1, len(scans))]
             out.append(Track('KITTI clip', 'HDL-64, 10 Hz', scans,
-                             [0.1 * i for i in range(len(scans))], refs, odometry_yaml,
-                             'ICP reference'))
+                             [0.1 * i for i in range(len(scans))], refs,
+                             _config_source(config, 'outdoor'), 'ICP reference'))
         elif name == 'mulran':
             data = share_path('data', 'mulran_kaist03')
             scans = [read_points(f) for f in sorted((data / 'scans').glob('*.pcd'))]
@@ -387,13 +403,13 @@ def load_tracks(names: list[str]) -> list[Track]:
                  for line in (data / 'slam_poses.txt').read_text().split('\n') if line.strip()]
             refs = [np.linalg.inv(P[j - 1]) @ P[j] for j in range(1, len(P))]
             out.append(Track('MulRan KAIST03 keyframes', 'OS1-64, ~1.2 m apart', scans, None,
-                             refs, odometry_yaml, 'SLAM reference'))
+                             refs, _config_source(config, 'outdoor'), 'SLAM reference'))
         else:
             seq = make_sequence(name)
             sensor = type(seq.sensor).__name__
-            config = odometry_yaml if seq.profile == 'outdoor' else seq.profile
             out.append(Track(f'synthetic {name}', f'{sensor}, {1 / seq.period:g} Hz',
-                             seq.scans, seq.stamps, seq.relative(), config, 'ground truth'))
+                             seq.scans, seq.stamps, seq.relative(),
+                             _config_source(config, seq.profile), 'ground truth'))
     return out
 
 
@@ -424,43 +440,55 @@ def _score(poses: list, refs: list) -> dict:
 
 
 def run_track(track: Track, overrides: dict) -> dict:
-    """gpinet_ros and KISS-ICP on each scan in turn: {'ours': ..., 'kiss': ...}."""
+    """gpinet_ros and KISS-ICP on each scan in turn: {'ours': ..., 'kiss': ..., 'scale': ...};
+    profile auto is resolved on the first scan, as gpinet-odometry and the node do."""
     from kiss_icp.config import load_config as kiss_config
     from kiss_icp.kiss_icp import KissICP
 
-    from gpinet_ros.core.config import load_config
+    from gpinet_ros.core.auto import resolve_auto
+    from gpinet_ros.core.config import config_from_flat, requested_flat
     from gpinet_ros.core.odometry import OdometryEstimator
     from gpinet_ros.core.pipeline import Registrator
 
-    config = load_config(track.config, overrides)
-    odo = OdometryEstimator(Registrator(config))
+    flat = requested_flat(track.config, overrides)
+    config = config_from_flat(flat)
+    explicit = set(flat) - {'profile'}      # these win over auto's, as in gpinet-odometry
+    odo, scale = None, None
     kcfg = kiss_config(None)
     kcfg.data.deskew = False
     kiss = KissICP(kcfg)
-    ours = {'poses': [], 'times': [], 'paths': [], 'second': []}
+    ours = {'poses': [], 'times': [], 'paths': [], 'second': [], 'messages': [], 'stages': {}}
     theirs = {'poses': [], 'times': []}
     for i, scan in enumerate(track.scans):
         stamp = None if track.stamps is None else track.stamps[i]
         t0 = time.perf_counter()
         try:
+            if odo is None:
+                config, report = resolve_auto(config, scan, explicit=explicit)
+                scale = report.text() if report else f'profile {config.profile}'
+                odo = OdometryEstimator(Registrator(config))
             step = odo.update(scan, stamp)
-            odo.prepare_next()
-            path, pose, second = step.path, step.pose if step.accepted else None, \
-                step.second_opinion
-        except ValueError:                  # an unusable scan (e.g. too few points): failed
-            path, pose, second = 'error', None, ''
+            prepare_ms = odo.prepare_next()
+            path, pose, second, message = step.path, step.pose if step.accepted else None, \
+                step.second_opinion, step.message
+            if path == 'track':
+                for k, v in dict(step.timings_ms, prepare_next=prepare_ms).items():
+                    ours['stages'].setdefault(k, []).append(v)
+        except ValueError as exc:           # an unusable scan (e.g. too few points): failed
+            path, pose, second, message = 'error', None, '', str(exc)
         t1 = time.perf_counter()
         kiss.register_frame(scan, np.zeros(len(scan)))
         t2 = time.perf_counter()
         ours['poses'].append(pose)
         ours['paths'].append(path)
         ours['second'].append(second)
+        ours['messages'].append(message)
         theirs['poses'].append(np.array(kiss.last_pose))
         if i:
             ours['times'].append(t1 - t0)
             theirs['times'].append(t2 - t1)
     return {'ours': dict(ours, **_score(ours['poses'], track.refs)),
-            'kiss': dict(theirs, **_score(theirs['poses'], track.refs))}
+            'kiss': dict(theirs, **_score(theirs['poses'], track.refs)), 'scale': scale}
 
 
 TABLE_HEADER = (f'{"sequence":<26} {"method":<10} {"n":>4} {"failed":>6} {"drift %":>8} '
@@ -505,6 +533,13 @@ def floors(track: Track, res: dict) -> str:
         f'{name}: {"met" if ok else "NOT met"}' for name, ok in checks)
 
 
+def _failures(track: Track, res: dict) -> list[str]:
+    """One line per scan that published nothing: its index and the estimator's message."""
+    o = res['ours']
+    return [f'  {track.name} scan {i}: {m}' for i, (p, m) in
+            enumerate(zip(o['paths'], o['messages'])) if p in ('failed', 'error')]
+
+
 def per_sensor(args) -> int:
     from gpinet_ros.core.config import parse_override
 
@@ -513,20 +548,29 @@ def per_sensor(args) -> int:
     if args.sweep:
         name, _, values = args.sweep.partition('=')
         sweep = [(name, parse_override(f'{name}={v}')[1]) for v in values.split(',')]
-    tracks = load_tracks(args.sequences.split(','))
+    tracks = load_tracks(args.sequences.split(','), args.config)
     load = os.getloadavg()
     print(f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {os.cpu_count()} CPUs '
-          f'(shared; load average {load[0]:.1f} at the start); overrides {overrides or "none"}')
+          f'(shared; load average {load[0]:.1f} at the start); config {args.config}; '
+          f'overrides {overrides or "none"}')
     for name, value in sweep:
         over = dict(overrides, **({name: value} if name else {}))
         print(f'\n{name} = {value}' if name else '')
         print(TABLE_HEADER)
-        notes = []
+        notes, scales, details = [], [], []
         for track in tracks:
             res = run_track(track, over)
             print('\n'.join(table_rows(track, res)), flush=True)
             notes.append(floors(track, res))
+            scales.append(f'{track.name:<26} {res["scale"]}')
+            if args.stages and res['ours']['stages']:
+                details.append(_stage_row(track.name, res['ours']['stages']))
+            if args.failures:
+                details += _failures(track, res)
         print('\nfloors (issue 26):\n' + '\n'.join(notes))
+        print('\nconfig resolved on the first scan:\n' + '\n'.join(scales))
+        if details:
+            print('\n' + '\n'.join(details))
     print('\nreferences: ' + '; '.join(f'{t.name}: {t.truth}, {t.sensor}, config '
                                        f'{Path(t.config).name}' for t in tracks))
     return 0
@@ -538,6 +582,13 @@ def main(argv: list[str] | None = None) -> int:
                                           'room_solid,room_depth')
     p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                    help='config field for gpinet_ros, e.g. --set acceptance.free_space=false')
+    p.add_argument('--config', default='auto', metavar='NAME|YAML',
+                   help='auto (config/odometry_auto.yaml, the default a user gets) | indoor | '
+                        'outdoor | a YAML file | presets (the preset that fits each sequence)')
+    p.add_argument('--stages', action='store_true',
+                   help='median ms per stage of the tracked scans, per sequence')
+    p.add_argument('--failures', action='store_true',
+                   help="each failed scan's message")
     p.add_argument('--sweep', default='', metavar='NAME=V1,V2',
                    help='one table per value, e.g. odometry.local_map_scans=0,5,10,20')
     p.add_argument('--node', action='store_true',

@@ -130,7 +130,11 @@ def kept_fields(config: GPINetConfig, explicit: Iterable[str] = ()) -> tuple[str
     """The fields of an unresolved `auto` config that win over auto's: those named in
     `explicit` and those whose value differs from the plain `auto` config's."""
     names, base = flatten(config), flatten(profile_config(AUTO))
-    unknown = sorted(set(explicit) - set(names))
+    # a params file's node-only keys (mode, qos.depth, ...) are no core field: ignored, as
+    # config_from_flat ignores them; a misspelt name in a core section is an error
+    sections = {n.split('.')[0] for n in names if '.' in n}
+    explicit = {n for n in explicit if n in names or n.split('.')[0] in sections}
+    unknown = sorted(explicit - set(names))
     if unknown:
         raise ValueError(f'unknown config field(s): {", ".join(unknown)}')
     wanted = set(explicit) | {n for n, v in names.items() if v != base[n]}

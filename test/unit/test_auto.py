@@ -72,6 +72,20 @@ def test_explicit_fields_win_over_auto():
     assert resolve_auto(outdoor, src) == (outdoor, None)
 
 
+def test_params_file_node_keys_are_not_core_fields():
+    """config/odometry_auto.yaml's node-only keys (mode, qos.depth) do not stop resolving,
+    as gpinet-odometry --profile FILE passes every key it read; a misspelt core field does."""
+    from gpinet_ros.core.config import requested_flat
+    from gpinet_ros.core.resources import share_path
+
+    flat = requested_flat(share_path('config', 'odometry_auto.yaml'))
+    assert 'mode' in flat and 'qos.depth' in flat
+    cfg, report = resolve_auto(config_from_flat(flat), _scan(), explicit=set(flat))
+    assert cfg.profile == 'outdoor' and not report.kept
+    with pytest.raises(ValueError, match='unknown config field.*odometry.local_map'):
+        resolve_auto(GPINetConfig(), _scan(), explicit={'odometry.local_map'})
+
+
 def test_unmeasurable_cloud_is_a_clear_error():
     with pytest.raises(ValueError, match='cannot measure the scale of the target cloud'):
         resolve_auto(GPINetConfig(), _scan(), _scan()[:20])
