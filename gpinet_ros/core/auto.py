@@ -13,7 +13,10 @@
    the verification model and the success thresholds belong to a preset.
 3. The scale fields (SCALE_FIELDS) as named multiples of the scale: voxel 1 x, FPFH radius
    5 x, inlier threshold and sigma_d 1.55 x, overlap radius 2 x (core/sensor.scales_from),
-   and the ICP distances in the preset's own multiples of its voxel.
+   and the ICP distances and the minimum range in the preset's own multiples of its voxel
+   (outdoor's 2 m cut, 4 of its voxels, is a car's body and the ring of returns off it: a
+   sensor that ranges 4 x nearer is carried by something smaller, and the preset's cut would
+   take the walls of a corridor from a hand-held sensor; indoor cuts nothing).
 4. The fields the user set (`explicit`: YAML keys, --set, -p; and any field whose value
    differs from the unresolved `auto` config's) win over 2 and 3.
 """
@@ -45,6 +48,7 @@ def _scale_fields(scale: float, preset: str) -> dict[str, float]:
         'nsm.inlier_threshold': s.inlier_threshold,
         'nsm.sigma_d': s.inlier_threshold,
         'acceptance.overlap_radius': s.overlap_radius,
+        'preprocess.min_range': base.preprocess.min_range * follow,
         'refine.max_correspondence_distance': base.refine.max_correspondence_distance * follow,
         'refine.voxel_resolution': base.refine.voxel_resolution * follow,
     }

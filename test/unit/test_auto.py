@@ -43,6 +43,8 @@ def test_scale_fields_are_multiples_of_the_measured_scale():
     out = get_profile('outdoor')
     assert cfg.refine.max_correspondence_distance == pytest.approx(
         out.icp_distance_voxels * s, abs=1e-5)
+    # the minimum range too: outdoor's 2 m is 4 of its 0.5 m voxels
+    assert cfg.preprocess.min_range == pytest.approx(4 * s, abs=1e-5)
     assert set(report.fields) == set(SCALE_FIELDS) and not report.kept
     # everything that is not a scale is the preset's
     preset = flatten(profile_config('outdoor'))
