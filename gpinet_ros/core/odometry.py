@@ -271,12 +271,14 @@ class OdometryEstimator:
     def _period(self) -> float:
         """The spacing of the scans this estimator gets: the median of the last accepted
         steps (one drop or pause does not move it; a consumer that keeps only the newest scan
-        while busy gets them further apart, and that is its normal spacing, not a gap), the
-        shorter of the first one and odometry.scan_period until two are known (the first
-        spacing may already hide a drop)."""
+        while busy gets them further apart, and that is its normal spacing, not a gap);
+        odometry.scan_period before any is known. A gap is a stamp spacing that the
+        constant-velocity prior was not measured over; the first motion was measured over
+        the first spacing, so until a second is known that spacing is the period (a 2 Hz
+        sensor's 0.5 s is its rate, and a prior measured over a hidden drop spans it too)."""
         seen = list(self._spacings)
-        if len(seen) < 2:
-            return min(seen + [self.config.odometry.scan_period])
+        if not seen:
+            return self.config.odometry.scan_period
         return float(np.median(seen))
 
     def _implausible(self, T: np.ndarray, dt: float | None) -> str:

@@ -262,9 +262,15 @@ def test_stamp_gaps_are_relative_to_the_sensor_spacing(outdoor, kitti_scans):
     scans, _ = kitti_scans
     odo = OdometryEstimator(outdoor)
     paths = [odo.update(s, 0.5 * i).path for i, s in enumerate(scans[:4])]
-    # scan 2: one spacing known, odometry.scan_period (0.1 s) still in the running: a gap
-    assert paths == ['origin', 'global', 'recovered', 'track'], paths
+    # scan 2: the first motion was measured over the first spacing, so it is the period
+    # (odometry.scan_period, 0.1 s, is only the guess before any spacing is known)
+    assert paths == ['origin', 'global', 'track', 'track'], paths
     assert odo._why_global(0.5) == '' and 'stamp gap' in odo._why_global(1.3)
+    # a pause of more than 2.5 first spacings is a gap from the second scan on
+    odo = OdometryEstimator(outdoor)
+    odo.update(scans[0], 0.0)
+    odo.update(scans[1], 0.1)
+    assert 'stamp gap' in odo._why_global(0.3) and odo._why_global(0.2) == ''
 
 
 def test_an_unsure_wrong_global_pose_is_not_published(outdoor, kitti_scans):
