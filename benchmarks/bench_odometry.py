@@ -457,7 +457,8 @@ def run_track(track: Track, overrides: dict) -> dict:
     kcfg = kiss_config(None)
     kcfg.data.deskew = False
     kiss = KissICP(kcfg)
-    ours = {'poses': [], 'times': [], 'paths': [], 'second': [], 'messages': [], 'stages': {}}
+    ours = {'poses': [], 'times': [], 'paths': [], 'second': [], 'messages': [], 'held': [],
+            'stages': {}}
     theirs = {'poses': [], 'times': []}
     for i, scan in enumerate(track.scans):
         stamp = None if track.stamps is None else track.stamps[i]
@@ -471,11 +472,13 @@ def run_track(track: Track, overrides: dict) -> dict:
             prepare_ms = odo.prepare_next()
             path, pose, second, message = step.path, step.pose if step.accepted else None, \
                 step.second_opinion, step.message
+            ours['held'].append(bool(step.accepted and step.held))
             if path == 'track':
                 for k, v in dict(step.timings_ms, prepare_next=prepare_ms).items():
                     ours['stages'].setdefault(k, []).append(v)
         except ValueError as exc:           # an unusable scan (e.g. too few points): failed
             path, pose, second, message = 'error', None, '', str(exc)
+            ours['held'].append(False)
         t1 = time.perf_counter()
         kiss.register_frame(scan, np.zeros(len(scan)))
         t2 = time.perf_counter()
@@ -512,6 +515,8 @@ def table_rows(track: Track, res: dict) -> list[str]:
             if seconds:
                 counts += ' (second opinion: ' + ', '.join(
                     f'{seconds.count(x)} {x}' for x in sorted(set(seconds))) + ')'
+            if any(r['held']):
+                counts += f' ({sum(r["held"])} with weak motions held by the prior)'
             if r['last'] != len(r['poses']) - 1:
                 counts += f'; drift at scan {r["last"]}'
         ratio = f'{np.median(ms) / kiss_med:6.2f}' if key == 'ours' else f'{"":>6}'

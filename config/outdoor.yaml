@@ -105,3 +105,4 @@
       agree_m: 0.2
       verify_points: 2000
       deskew: false
+      hold_weak_motions: true

@@ -241,7 +241,7 @@ class OdometryConfig:
                                       0.0, 100000.0)
     max_gap_periods: float = _param(2.5, 'stamps further apart than this many sensor periods '
                                          '(the median spacing of the last accepted scans; '
-                                         'odometry.scan_period until two are known) mean '
+                                         'odometry.scan_period until one is known) mean '
                                          'dropped scans or a pause: register globally first; '
                                          '0 = never', 0.0, 1e6)
     scan_period: float = _param(0.1, 'assumed time between scans (s) when none are given '
@@ -265,6 +265,12 @@ class OdometryConfig:
                                 100, 10**6)
     deskew: bool = _param(False, 'undo motion distortion with the predicted motion, from a '
                                  "per-point 't'/'time' field or else from the azimuth")
+    hold_weak_motions: bool = _param(True, 'a tracked step refused only as degenerate (a '
+                                           'corridor, a wall) keeps the constant-velocity '
+                                           'prior along the weak motions and ICP along the '
+                                           'others, published when that pose verifies at '
+                                           'effort.sure_confidence (core/weak_motion.py); '
+                                           'off: refused')
 
 
 @dataclass(frozen=True)

@@ -133,6 +133,7 @@ class OdometryStep:
     disagreement: tuple[float, float] | None = None   # global_every check: (deg, m)
     second_opinion: str = ''                # what confirmed an unsure tracked step: 'tracking'
     #                                         or 'global'; '' when none was needed
+    held: tuple = ()                        # weak motions along which the prior was kept
     timings_ms: dict = field(default_factory=dict)
 
 
@@ -190,7 +191,7 @@ class OdometryEstimator:
         track_why = ''
         glob = None                             # the global step, once run for this scan
         if not why_global:
-            outcome = self._try_track(current, prior, dt, timings)
+            outcome = self._try_track(current, prior, dt, timings, fresh=True)
             if outcome.accepted:
                 outcome, glob = self._second_opinion(current, outcome, prior, timings, glob)
             if outcome.accepted:
@@ -346,7 +347,10 @@ class OdometryEstimator:
                             verification=glob.verification)
 
     def _try_track(self, current: CloudFeatures, prior: np.ndarray, dt: float | None,
-                   timings: dict) -> OdometryStep:
+                   timings: dict, fresh: bool = False) -> OdometryStep:
+        """VGICP from the prior, gated and verified; `fresh`: the prior is a motion measured
+        on the last scans (no start, gap or failure since), which may then hold the motions
+        the geometry leaves free (_hold_weak)."""
         odo = self.config.odometry
         tr = self._icp(current, prior, timings)
         fail = ''
@@ -361,8 +365,9 @@ class OdometryEstimator:
             return OdometryStep(self.pose, False, 'track', fail)
         ver = self._verify(current, tr.transform, timings, 'track_verify', odo.verify_points)
         if not ver.accepted:
-            return OdometryStep(self.pose, False, 'track', f'verification: {ver.reason}',
-                                verification=ver)
+            held = self._hold_weak(current, tr, prior, dt, ver, timings) if fresh else None
+            return held or OdometryStep(self.pose, False, 'track',
+                                        f'verification: {ver.reason}', verification=ver)
         # ICP out of iterations before its convergence test is no failure by itself: the pose
         # it reached verifies or not like any other
         note = '' if tr.converged else ', ICP at its iteration limit'
@@ -371,6 +376,49 @@ class OdometryEstimator:
                             f'{ver.confidence:.2f}{note})', transform=tr.transform, dt=dt,
                             step_covariance=tr.covariance(), verification=ver,
                             confidence=ver.confidence, num_inliers=tr.num_inliers)
+
+    def _hold_weak(self, current: CloudFeatures, tr: TrackResult, prior: np.ndarray,
+                   dt: float | None, ver, timings: dict) -> OdometryStep | None:
+        """A tracked step refused only as degenerate, solved on the motions the geometry
+        constrains with the constant-velocity prior kept along the weak ones
+        (core/weak_motion.py); published when that pose verifies at effort.sure_confidence
+        on everything but the degeneracy it was refused for, with a variance along the held
+        motions as large as the prior's step. None when it does not apply or verify."""
+        from .verification import refusals, verify, verify_params
+        from .weak_motion import held_covariance, hold_prior, prior_sigma, weak_twists
+
+        cfg = self.config
+        odo, sure = cfg.odometry, cfg.effort.sure_confidence
+        if not (odo.hold_weak_motions and odo.constant_velocity and self._velocity is not None):
+            return None
+        p = verify_params(cfg, max_points=odo.verify_points)
+        if not ver.reason.startswith('degenerate geometry') or \
+                refusals(ver.confidence, ver.measurements, p):
+            return None                         # refused for more than its degeneracy
+        weak = weak_twists(current, self._previous, tr.transform, cfg.acceptance.min_constraint)
+        if not weak:
+            return None
+        twists = [w for _, w in weak]
+        T = hold_prior(tr.transform, prior, twists, current.points)
+        if self._implausible(T, dt):
+            return None
+        # the slide test already said the weak motions are free: not run again
+        held = verify(current, self._previous, T, dataclasses.replace(p, slide=None))
+        timings['track_verify'] = timings.get('track_verify', 0.0) + held.time_ms
+        if held.confidence < sure or refusals(held.confidence, held.measurements, p):
+            return None
+        sigma = prior_sigma(prior, current.points, cfg.refine.max_correspondence_distance)
+        what = tuple(w for w, _ in weak)
+        return OdometryStep(self.pose, True, 'track',
+                            f'tracked on the constrained motions (confidence '
+                            f'{held.confidence:.2f}); {ver.reason}: the constant-velocity '
+                            f'prior holds along the {", ".join(what)} (sigma {sigma:.2f} m)',
+                            transform=T, dt=dt,
+                            step_covariance=held_covariance(tr.hessian, tr.error,
+                                                            tr.num_inliers, twists,
+                                                            current.points, sigma),
+                            verification=held, confidence=held.confidence,
+                            num_inliers=tr.num_inliers, held=what)
 
     def _second_opinion(self, current: CloudFeatures, step: OdometryStep, prior: np.ndarray,
                         timings: dict, glob: OdometryStep | None

@@ -167,10 +167,10 @@ def _forced_track(odo, transform, confidence):
 
     real, calls = odo._try_track, []
 
-    def fake(current, prior, dt, timings):
+    def fake(current, prior, dt, timings, fresh=False):
         calls.append(1)
         if len(calls) > 1:
-            return real(current, prior, dt, timings)
+            return real(current, prior, dt, timings, fresh)
         return OdometryStep(odo.pose, True, 'track', 'forced', transform=transform, dt=dt,
                             step_covariance=np.eye(6) * 1e-4, confidence=confidence)
     odo._try_track = fake
