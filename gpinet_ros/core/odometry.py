@@ -395,7 +395,8 @@ class OdometryEstimator:
         if not ver.reason.startswith('degenerate geometry') or \
                 refusals(ver.confidence, ver.measurements, p):
             return None                         # refused for more than its degeneracy
-        weak = weak_twists(current, self._previous, tr.transform, cfg.acceptance.min_constraint)
+        weak = weak_twists(current, self._previous, tr.transform, cfg.acceptance.min_constraint,
+                           tr.hessian)
         if not weak:
             return None
         twists = [w for _, w in weak]

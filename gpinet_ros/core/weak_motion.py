@@ -35,10 +35,16 @@ def _metric(points: np.ndarray) -> np.ndarray:
     return np.diag([L, L, L, 1.0, 1.0, 1.0])
 
 
-def weak_twists(src, tgt, T: np.ndarray, min_ratio: float) -> list[tuple[str, np.ndarray]]:
+def weak_twists(src, tgt, T: np.ndarray, min_ratio: float,
+                H: np.ndarray | None = None) -> list[tuple[str, np.ndarray]]:
     """[(what, unit twist)] of the step T = T_prev_curr along which src (the current scan) or
     tgt (the previous one) is weak: a translation d is the twist (0, d), a rotation about an
-    axis a through c is (a, c x a); the target's are carried into the current frame by T."""
+    axis a through c is (a, c x a); the target's are carried into the current frame by T.
+    weak_motions gives the weakest motion of each block only (what verification's slide
+    test tries), and a wall leaves two translations free: with H (ICP's Hessian, small_gicp
+    order, against whatever it tracked on) every eigenvector of its translation and rotation
+    blocks under min_ratio of the block's largest eigenvalue is weak too ('ICP ...'), since
+    ICP did not pin it down either."""
     out = []
     for side, cloud in (('source', src), ('target', tgt)):
         for kind, ratio, v in weak_motions(cloud.points, cloud.normals):
@@ -53,6 +59,16 @@ def weak_twists(src, tgt, T: np.ndarray, min_ratio: float) -> list[tuple[str, np
                 c = centre if side == 'source' else transform_points(invert(T), centre[None])[0]
                 twist = np.r_[a, np.cross(c, a)]
             out.append((f'{side} {kind}', twist / np.linalg.norm(twist)))
+    if H is not None:
+        H = np.asarray(H, np.float64)
+        for kind, block, rows in (('rotation', H[:3, :3], slice(0, 3)),
+                                  ('translation', H[3:, 3:], slice(3, 6))):
+            eig, vec = np.linalg.eigh(0.5 * (block + block.T))
+            for e, v in zip(eig, vec.T):
+                if e < min_ratio * max(eig[-1], 1e-12):
+                    twist = np.zeros(6)
+                    twist[rows] = v
+                    out.append((f'ICP {kind}', twist))
     return out
 
 

@@ -66,6 +66,22 @@ def test_a_bare_corridor_is_weak_along_its_axis_only():
     assert translations and all(abs(w[3]) > 0.99 for w in translations), weak
 
 
+def test_icp_hessian_adds_every_weak_direction_of_its_blocks():
+    """A wall leaves two translations free; the clouds' weakest-motion test names one, the
+    Hessian's spectrum both."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-5, 5, (800, 3))
+    cloud = SimpleNamespace(points=pts, normals=rng.normal(size=(800, 3)))   # no weak motion
+    H = np.diag([1.0, 1.0, 1.0, 1e-6, 1e-6, 1.0])          # rx ry rz tx ty tz
+    assert weak_twists(cloud, cloud, np.eye(4), 0.05) == []
+    weak = weak_twists(cloud, cloud, np.eye(4), 0.05, H)
+    assert [w for w, _ in weak] == ['ICP translation', 'ICP translation']
+    span = np.abs(np.stack([t for _, t in weak]))
+    assert np.allclose(span[:, [0, 1, 2, 5]], 0.0) and np.allclose(span.sum(0)[3:5], 1.0, atol=0.5)
+
+
 @pytest.mark.parametrize('hold', [True, False])
 def test_odometry_down_a_bare_corridor_holds_the_prior_along_its_axis(hold):
     """A sensor walked 0.5 m per scan down a corridor whose only landmark (a box) is out of
