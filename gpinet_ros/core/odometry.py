@@ -23,6 +23,13 @@ under sure_confidence (pair mode's checks let it through) is published only when
 from the prior lands within effort.distinct_deg / distinct_m of it, and not at all after a
 failed scan or a stamp gap, when the prior is stale.
 
+Degenerate geometry (a corridor's axis, a wall ahead): a tracked step refused only as
+degenerate keeps the constant-velocity prior along the weak motions and ICP along the others
+(core/weak_motion.py); it is published when that pose verifies at effort.sure_confidence, with
+the held motions named (OdometryStep.held) and a variance as large as the prior's step along
+them. A scan too sparse at the configured voxel (that wall at a metre, at a scale measured on
+a view down the corridor) is prepared at a finer one (_prepare).
+
 Paths of an OdometryStep: 'origin' (first scan), 'track', 'global' (start, reset or tracking
 off), 'recovered' (the global step, or tracking as a last resort, after tracking failed, a
 stamp gap or a failed scan), 'failed' (nothing to publish).
@@ -42,6 +49,10 @@ from .features import add_fpfh, CloudFeatures, prepare_cloud
 from .geometry import axis_angle_matrix, pose_errors, rotation_vector
 from .pipeline import RegistrationResult, Registrator
 from .refine import worker_threads
+
+# _prepare: a scan too sparse at the config's voxel is tried at up to 2^3 = 8 x finer voxels
+# (a wall at 1 m against a scale measured on a 20 m view: the ratio of the two ranges)
+FINER_VOXEL_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -166,7 +177,7 @@ class OdometryEstimator:
                times: np.ndarray | None = None) -> OdometryStep:
         """Add a scan (stamp in seconds, per-point times for deskewing, both optional).
         ValueError for an unusable cloud or a stamp not after the last accepted one."""
-        cfg, odo = self.config, self.config.odometry
+        odo = self.config.odometry
         t_start = time.perf_counter()
         dt = None
         if stamp is not None and self._prev_stamp is not None:
@@ -180,7 +191,7 @@ class OdometryEstimator:
             sweep = self._predict(odo.scan_period)
             points = deskew(points, sweep_fraction(times, np.asarray(points)), sweep)
             timings['deskew'] = 1e3 * (time.perf_counter() - t0)
-        current = prepare_cloud(points, cfg)
+        current = self._prepare(points)
         timings.update(current.timings_ms)
         if self._previous is None:
             self._previous, self._prev_stamp = current, stamp
@@ -232,6 +243,30 @@ class OdometryEstimator:
         return self._step(False, 'failed', f'scan not registered, nothing published ({why}); '
                           'the next scan is tried against the last accepted one', timings,
                           t_start, result=outcome.result, verification=outcome.verification)
+
+    def _prepare(self, points: np.ndarray) -> CloudFeatures:
+        """prepare_cloud at the config's voxel, or, when that leaves fewer than
+        preprocess.min_points voxels of a scan that has enough points (a wall a metre ahead
+        of a hand-held sensor, at the scale measured on a view down a corridor), at the
+        largest finer voxel (halved, at most FINER_VOXEL_STEPS times) that keeps them: the
+        points are there, the grid was chosen on other scans. Tracking's map and distances
+        keep their scale; verification decides as for any scan. ValueError otherwise."""
+        from .preprocess import valid_points, voxel_downsample
+
+        try:
+            return prepare_cloud(points, self.config)
+        except ValueError:
+            pre = self.config.preprocess
+            xyz = valid_points(points, pre.min_range, pre.max_range)
+            if len(xyz) < pre.min_points or len(xyz) > pre.max_points:
+                raise
+            for k in range(1, FINER_VOXEL_STEPS + 1):
+                voxel = pre.voxel_size / 2 ** k
+                if len(voxel_downsample(xyz, voxel)) >= pre.min_points:
+                    finer = dataclasses.replace(self.config, preprocess=dataclasses.replace(
+                        pre, voxel_size=voxel))
+                    return prepare_cloud(points, finer)
+            raise
 
     def prepare_next(self) -> float:
         """Build now what tracking the next scan reads from the last accepted one (its VGICP

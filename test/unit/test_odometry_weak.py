@@ -113,3 +113,24 @@ def test_odometry_down_a_bare_corridor_holds_the_prior_along_its_axis(hold):
         assert s.step_covariance[0, 0] >= 0.5 ** 2 - 1e-9          # the axis: the prior's
         assert s.step_covariance[1, 1] < 0.01                      # the walls: ICP's
     assert steps[-1].pose[0, 3] == pytest.approx(0.5 * 9, abs=0.3)
+
+
+def test_a_scan_too_sparse_at_the_voxel_is_prepared_at_a_finer_one():
+    """A wall 1 m ahead (a hand-held sensor facing a corridor's end) gives 9-16 voxels at 0.5 m:
+    odometry prepares it at the largest finer voxel that keeps preprocess.min_points; a scan
+    without the points still fails, with the reason."""
+    from gpinet_ros.core.config import profile_config, with_overrides
+    from gpinet_ros.core.features import prepare_cloud
+    from gpinet_ros.core.odometry import OdometryEstimator
+    from gpinet_ros.core.pipeline import Registrator
+
+    cfg = with_overrides(profile_config('outdoor'), {'preprocess.min_range': 0.0})
+    rng = np.random.default_rng(4)
+    wall = np.c_[np.full(5000, 1.0), rng.uniform(-0.7, 0.7, (5000, 2))]
+    with pytest.raises(ValueError, match='points left after 0.5 m voxels'):
+        prepare_cloud(wall, cfg)
+    odo = OdometryEstimator(Registrator(cfg))
+    cloud = odo._prepare(wall)
+    assert cfg.preprocess.min_points <= len(cloud.points) < 400    # 0.125 m, not finer
+    with pytest.raises(ValueError, match='finite points within range'):
+        odo._prepare(wall[:50])
