@@ -23,6 +23,13 @@ under sure_confidence (pair mode's checks let it through) is published only when
 from the prior lands within effort.distinct_deg / distinct_m of it, and not at all after a
 failed scan or a stamp gap, when the prior is stale.
 
+Degenerate geometry (a corridor's axis, a wall ahead): a tracked step refused only as
+degenerate keeps the constant-velocity prior along the weak motions and ICP along the others
+(core/weak_motion.py); it is published when that pose verifies at effort.sure_confidence, with
+the held motions named (OdometryStep.held) and a variance as large as the prior's step along
+them. A scan too sparse at the configured voxel (that wall at a metre, at a scale measured on
+a view down the corridor) is prepared at a finer one (_prepare).
+
 Paths of an OdometryStep: 'origin' (first scan), 'track', 'global' (start, reset or tracking
 off), 'recovered' (the global step, or tracking as a last resort, after tracking failed, a
 stamp gap or a failed scan), 'failed' (nothing to publish).
@@ -42,6 +49,10 @@ from .features import add_fpfh, CloudFeatures, prepare_cloud
 from .geometry import axis_angle_matrix, pose_errors, rotation_vector
 from .pipeline import RegistrationResult, Registrator
 from .refine import worker_threads
+
+# _prepare: a scan too sparse at the config's voxel is tried at up to 2^3 = 8 x finer voxels
+# (a wall at 1 m against a scale measured on a 20 m view: the ratio of the two ranges)
+FINER_VOXEL_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -133,6 +144,7 @@ class OdometryStep:
     disagreement: tuple[float, float] | None = None   # global_every check: (deg, m)
     second_opinion: str = ''                # what confirmed an unsure tracked step: 'tracking'
     #                                         or 'global'; '' when none was needed
+    held: tuple = ()                        # weak motions along which the prior was kept
     timings_ms: dict = field(default_factory=dict)
 
 
@@ -166,7 +178,7 @@ class OdometryEstimator:
                times: np.ndarray | None = None) -> OdometryStep:
         """Add a scan (stamp in seconds, per-point times for deskewing, both optional).
         ValueError for an unusable cloud or a stamp not after the last accepted one."""
-        cfg, odo = self.config, self.config.odometry
+        odo = self.config.odometry
         t_start = time.perf_counter()
         dt = None
         if stamp is not None and self._prev_stamp is not None:
@@ -180,12 +192,12 @@ class OdometryEstimator:
             sweep = self._predict(odo.scan_period)
             points = deskew(points, sweep_fraction(times, np.asarray(points)), sweep)
             timings['deskew'] = 1e3 * (time.perf_counter() - t0)
-        current = prepare_cloud(points, cfg)
+        current = self._prepare(points)
         if self._sensor is not None:            # one sensor per stream: measured once (10-16 ms)
             current.__dict__['sensor'] = self._sensor
         timings.update(current.timings_ms)
         if self._previous is None:
-            if cfg.acceptance.free_space:       # the stream's sensor model, from its first scan
+            if self.config.acceptance.free_space:   # the stream's sensor model, first scan
                 self._sensor = current.sensor
             self._previous, self._prev_stamp = current, stamp
             self._insert(current)
@@ -195,7 +207,7 @@ class OdometryEstimator:
         track_why = ''
         glob = None                             # the global step, once run for this scan
         if not why_global:
-            outcome = self._try_track(current, prior, dt, timings)
+            outcome = self._try_track(current, prior, dt, timings, fresh=True)
             if outcome.accepted:
                 outcome, glob = self._second_opinion(current, outcome, prior, timings, glob)
             if outcome.accepted:
@@ -236,6 +248,30 @@ class OdometryEstimator:
         return self._step(False, 'failed', f'scan not registered, nothing published ({why}); '
                           'the next scan is tried against the last accepted one', timings,
                           t_start, result=outcome.result, verification=outcome.verification)
+
+    def _prepare(self, points: np.ndarray) -> CloudFeatures:
+        """prepare_cloud at the config's voxel, or, when that leaves fewer than
+        preprocess.min_points voxels of a scan that has enough points (a wall a metre ahead
+        of a hand-held sensor, at the scale measured on a view down a corridor), at the
+        largest finer voxel (halved, at most FINER_VOXEL_STEPS times) that keeps them: the
+        points are there, the grid was chosen on other scans. Tracking's map and distances
+        keep their scale; verification decides as for any scan. ValueError otherwise."""
+        from .preprocess import valid_points, voxel_downsample
+
+        try:
+            return prepare_cloud(points, self.config)
+        except ValueError:
+            pre = self.config.preprocess
+            xyz = valid_points(points, pre.min_range, pre.max_range)
+            if len(xyz) < pre.min_points or len(xyz) > pre.max_points:
+                raise
+            for k in range(1, FINER_VOXEL_STEPS + 1):
+                voxel = pre.voxel_size / 2 ** k
+                if len(voxel_downsample(xyz, voxel)) >= pre.min_points:
+                    finer = dataclasses.replace(self.config, preprocess=dataclasses.replace(
+                        pre, voxel_size=voxel))
+                    return prepare_cloud(points, finer)
+            raise
 
     def prepare_next(self) -> float:
         """Build now what tracking the next scan reads from the last accepted one (its VGICP
@@ -278,12 +314,14 @@ class OdometryEstimator:
     def _period(self) -> float:
         """The spacing of the scans this estimator gets: the median of the last accepted
         steps (one drop or pause does not move it; a consumer that keeps only the newest scan
-        while busy gets them further apart, and that is its normal spacing, not a gap), the
-        shorter of the first one and odometry.scan_period until two are known (the first
-        spacing may already hide a drop)."""
+        while busy gets them further apart, and that is its normal spacing, not a gap);
+        odometry.scan_period before any is known. A gap is a stamp spacing that the
+        constant-velocity prior was not measured over; the first motion was measured over
+        the first spacing, so until a second is known that spacing is the period (a 2 Hz
+        sensor's 0.5 s is its rate, and a prior measured over a hidden drop spans it too)."""
         seen = list(self._spacings)
-        if len(seen) < 2:
-            return min(seen + [self.config.odometry.scan_period])
+        if not seen:
+            return self.config.odometry.scan_period
         return float(np.median(seen))
 
     def _implausible(self, T: np.ndarray, dt: float | None) -> str:
@@ -351,7 +389,10 @@ class OdometryEstimator:
                             verification=glob.verification)
 
     def _try_track(self, current: CloudFeatures, prior: np.ndarray, dt: float | None,
-                   timings: dict) -> OdometryStep:
+                   timings: dict, fresh: bool = False) -> OdometryStep:
+        """VGICP from the prior, gated and verified; `fresh`: the prior is a motion measured
+        on the last scans (no start, gap or failure since), which may then hold the motions
+        the geometry leaves free (_hold_weak)."""
         odo = self.config.odometry
         tr = self._icp(current, prior, timings)
         fail = ''
@@ -366,8 +407,9 @@ class OdometryEstimator:
             return OdometryStep(self.pose, False, 'track', fail)
         ver = self._verify(current, tr.transform, timings, 'track_verify', odo.verify_points)
         if not ver.accepted:
-            return OdometryStep(self.pose, False, 'track', f'verification: {ver.reason}',
-                                verification=ver)
+            held = self._hold_weak(current, tr, prior, dt, ver, timings) if fresh else None
+            return held or OdometryStep(self.pose, False, 'track',
+                                        f'verification: {ver.reason}', verification=ver)
         # ICP out of iterations before its convergence test is no failure by itself: the pose
         # it reached verifies or not like any other
         note = '' if tr.converged else ', ICP at its iteration limit'
@@ -376,6 +418,50 @@ class OdometryEstimator:
                             f'{ver.confidence:.2f}{note})', transform=tr.transform, dt=dt,
                             step_covariance=tr.covariance(), verification=ver,
                             confidence=ver.confidence, num_inliers=tr.num_inliers)
+
+    def _hold_weak(self, current: CloudFeatures, tr: TrackResult, prior: np.ndarray,
+                   dt: float | None, ver, timings: dict) -> OdometryStep | None:
+        """A tracked step refused only as degenerate, solved on the motions the geometry
+        constrains with the constant-velocity prior kept along the weak ones
+        (core/weak_motion.py); published when that pose verifies at effort.sure_confidence
+        on everything but the degeneracy it was refused for, with a variance along the held
+        motions as large as the prior's step. None when it does not apply or verify."""
+        from .verification import refusals, verify, verify_params
+        from .weak_motion import held_covariance, hold_prior, prior_sigma, weak_twists
+
+        cfg = self.config
+        odo, sure = cfg.odometry, cfg.effort.sure_confidence
+        if not (odo.hold_weak_motions and odo.constant_velocity and self._velocity is not None):
+            return None
+        p = verify_params(cfg, max_points=odo.verify_points)
+        if not ver.reason.startswith('degenerate geometry') or \
+                refusals(ver.confidence, ver.measurements, p):
+            return None                         # refused for more than its degeneracy
+        weak = weak_twists(current, self._previous, tr.transform, cfg.acceptance.min_constraint,
+                           tr.hessian)
+        if not weak:
+            return None
+        twists = [w for _, w in weak]
+        T = hold_prior(tr.transform, prior, twists, current.points)
+        if self._implausible(T, dt):
+            return None
+        # the slide test already said the weak motions are free: not run again
+        held = verify(current, self._previous, T, dataclasses.replace(p, slide=None))
+        timings['track_verify'] = timings.get('track_verify', 0.0) + held.time_ms
+        if held.confidence < sure or refusals(held.confidence, held.measurements, p):
+            return None
+        sigma = prior_sigma(prior, current.points, cfg.refine.max_correspondence_distance)
+        what = tuple(w for w, _ in weak)
+        return OdometryStep(self.pose, True, 'track',
+                            f'tracked on the constrained motions (confidence '
+                            f'{held.confidence:.2f}); {ver.reason}: the constant-velocity '
+                            f'prior holds along the {", ".join(what)} (sigma {sigma:.2f} m)',
+                            transform=T, dt=dt,
+                            step_covariance=held_covariance(tr.hessian, tr.error,
+                                                            tr.num_inliers, twists,
+                                                            current.points, sigma),
+                            verification=held, confidence=held.confidence,
+                            num_inliers=tr.num_inliers, held=what)
 
     def _second_opinion(self, current: CloudFeatures, step: OdometryStep, prior: np.ndarray,
                         timings: dict, glob: OdometryStep | None

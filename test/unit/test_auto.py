@@ -43,6 +43,8 @@ def test_scale_fields_are_multiples_of_the_measured_scale():
     out = get_profile('outdoor')
     assert cfg.refine.max_correspondence_distance == pytest.approx(
         out.icp_distance_voxels * s, abs=1e-5)
+    # the minimum range too: outdoor's 2 m is 4 of its 0.5 m voxels
+    assert cfg.preprocess.min_range == pytest.approx(4 * s, abs=1e-5)
     assert set(report.fields) == set(SCALE_FIELDS) and not report.kept
     # everything that is not a scale is the preset's
     preset = flatten(profile_config('outdoor'))
@@ -70,6 +72,20 @@ def test_explicit_fields_win_over_auto():
     # a preset is left alone
     outdoor = profile_config('outdoor')
     assert resolve_auto(outdoor, src) == (outdoor, None)
+
+
+def test_params_file_node_keys_are_not_core_fields():
+    """config/odometry_auto.yaml's node-only keys (mode, qos.depth) do not stop resolving,
+    as gpinet-odometry --profile FILE passes every key it read; a misspelt core field does."""
+    from gpinet_ros.core.config import requested_flat
+    from gpinet_ros.core.resources import share_path
+
+    flat = requested_flat(share_path('config', 'odometry_auto.yaml'))
+    assert 'mode' in flat and 'qos.depth' in flat
+    cfg, report = resolve_auto(config_from_flat(flat), _scan(), explicit=set(flat))
+    assert cfg.profile == 'outdoor' and not report.kept
+    with pytest.raises(ValueError, match='unknown config field.*odometry.local_map'):
+        resolve_auto(GPINetConfig(), _scan(), explicit={'odometry.local_map'})
 
 
 def test_unmeasurable_cloud_is_a_clear_error():
