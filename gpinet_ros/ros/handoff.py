@@ -12,12 +12,21 @@ from typing import Any
 
 
 class LatestSlot:
-    """Holds at most one job; a new job replaces a pending one (counted in ``dropped``)."""
+    """Holds at most one job for one worker; a new job replaces a pending one.
+
+    Every job put ends in exactly one place: ``dropped`` (replaced by a newer one before the
+    worker took it), ``discarded`` (pending when ``clear`` was called), or taken by the worker:
+    ``in_progress`` from ``take`` until the worker calls ``finish``, which it does under the
+    same lock as it counts the job's outcome, so that a reader holding that lock and calling
+    ``counts`` sees each job in one place at any moment.
+    """
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
         self._item: Any = None
+        self._in_progress = False
         self.dropped = 0
+        self.discarded = 0
 
     def put(self, item: Any) -> bool:
         """Store ``item``; True when it replaced a job the worker had not taken yet."""
@@ -29,20 +38,38 @@ class LatestSlot:
         return replaced
 
     def take(self, timeout: float) -> Any:
-        """The pending job or None after ``timeout`` seconds (so the worker can see a stop)."""
+        """The pending job (now in progress) or None after ``timeout`` seconds (so the worker
+        can see a stop)."""
         with self._cv:
             if self._item is None:
                 self._cv.wait(timeout)
             item, self._item = self._item, None
+            self._in_progress = self._in_progress or item is not None
         return item
 
-    def clear(self) -> None:
+    def finish(self) -> None:
+        """The worker is done with the job it took."""
         with self._cv:
+            self._in_progress = False
+
+    def clear(self) -> int:
+        """Discard the pending job, if any (counted in ``discarded``); how many were."""
+        with self._cv:
+            n = int(self._item is not None)
             self._item = None
+            self.discarded += n
+        return n
 
     @property
     def pending(self) -> int:
         return int(self._item is not None)
+
+    def counts(self) -> dict[str, int]:
+        """pending, in_progress, dropped, discarded: one consistent reading."""
+        with self._cv:
+            return {'pending': int(self._item is not None),
+                    'in_progress': int(self._in_progress),
+                    'dropped': self.dropped, 'discarded': self.discarded}
 
 
 class StampPairer:

@@ -10,10 +10,18 @@ Odometry mode: points -> odometry of base_frame (or the cloud frame), /tf with p
 Both:          /diagnostics, ~/reset (std_srvs/Trigger), validated runtime parameter updates
 
 /diagnostics values: counters (received, processed, published, failed, skipped, errors, stale,
-dropped, pending, unpaired, nonfinite_dropped, inputs_missed: inputs lost upstream, from stamp
-gaps), the latest outcome (message, stamp_ns of the input it is about, confidence, per-stage
-times, latency_ms) and standing notes (frames, last_dropped_input, last_unpaired_input,
-last_missed_input). The status is named after the node's actual (remapped) name.
+dropped, discarded_by_reset, pending, in_progress, unpaired, nonfinite_dropped, inputs_missed:
+an estimate of the inputs lost upstream, from stamp gaps), the latest outcome (message,
+stamp_ns of the input it is about, confidence, per-stage times, latency_ms) and standing notes
+(frames, last_dropped_input, last_unpaired_input, last_missed_input). The status is named after
+the node's actual (remapped) name.
+Odometry mode accounts for every scan received, in every /diagnostics message: received =
+processed (registration ran: published, failed, or its result withheld after a reset) + skipped
+(unusable input) + errors (worker exception) + stale (duplicate or out-of-order stamp) +
+dropped (replaced by a newer scan before the worker took it) + discarded_by_reset (pending when
+~/reset came) + pending + in_progress. The worker loop counts a job's outcome once, and under
+the lock the snapshot is taken with (LatestSlot). A publisher counts the scans lost in
+transport as the ones it sent minus ``received``.
 doc/bad_input.md lists what each bad input gives.
 
 Profile ``auto`` (the default): the worker resolves it (core/auto.py) on the first pair (pair
@@ -313,7 +321,7 @@ class GPINetNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self._lock:
             self._generation += 1
-            self._slot.clear()
+            discarded = self._slot.clear()          # counted in discarded_by_reset
             self._odom_last_stamp = -1
             for gaps in self._gaps:                     # a time jump is not a loss
                 gaps.reset()
@@ -322,6 +330,8 @@ class GPINetNode(Node):
         response.success = True
         response.message = ('trajectory reset' if self._cfg.mode == 'odometry'
                             else 'pair buffers and latched target cleared')
+        if discarded:
+            response.message += f' ({discarded} pending input discarded)'
         self.get_logger().info(f'reset: {response.message}')
         return response
 
@@ -390,6 +400,7 @@ class GPINetNode(Node):
             if job is None:
                 continue
             self._job_stamp = stamp_to_ns(job.msgs[0].header.stamp)   # named in each report
+            outcome = 'processed'                           # exactly one per job taken
             try:
                 self._apply_pending_core()
                 if job.generation != seen_generation:
@@ -400,18 +411,21 @@ class GPINetNode(Node):
                 else:
                     self._run_odometry(job)
             except ValueError as exc:                       # unusable input: skip it
-                self._count('skipped')
+                outcome = 'skipped'
                 self._report('warn', f'{job.kind} input skipped: {exc}')
             except Exception as exc:  # noqa: BLE001 - the worker must survive anything
                 if self._stop.is_set() or not self.context.ok():
                     break                               # shutting down: nothing to report
-                self._count('errors')
+                outcome = 'errors'
                 self.get_logger().error(
                     f'worker exception on {job.kind} job ({self._describe(job)}) at '
                     f'{_where(exc)}: {type(exc).__name__}: {exc}; node keeps serving',
                     throttle_duration_sec=1.0)
                 self._report('error', f'internal error: {type(exc).__name__}: {exc}',
                              log=False)
+            with self._lock:                                # counted and finished at once
+                self._stats[outcome] += 1
+                self._slot.finish()
 
     def _apply_pending_core(self) -> None:
         core = self._wanted_core
@@ -510,7 +524,6 @@ class GPINetNode(Node):
             step = self._odometry.update(xyz, stamp_ns * 1e-9, times)
         except ValueError as exc:
             raise ValueError(f'scan cloud: {exc}') from None
-        self._count('processed')
         if job.generation != self._generation:
             return                                      # a reset came in meanwhile
         if not step.accepted:
@@ -569,7 +582,6 @@ class GPINetNode(Node):
 
     def _accept(self, job: _Job, result: Any, convert_ms: float) -> bool:
         """False (and reported) when the result must not be published."""
-        self._count('processed')
         if job.generation != self._generation:
             return False                                # a reset came in meanwhile
         if not result.success:
@@ -607,6 +619,12 @@ class GPINetNode(Node):
                          f'{m.width}x{m.height}')
         return ', '.join(parts)
 
+    def _slot_counts(self) -> dict[str, int]:
+        """The handoff's counts under their /diagnostics names (caller holds the lock)."""
+        c = self._slot.counts()
+        return {'dropped': c['dropped'], 'discarded_by_reset': c['discarded'],
+                'pending': c['pending'], 'in_progress': c['in_progress']}
+
     def _count(self, key: str) -> None:
         with self._lock:
             self._stats[key] += 1
@@ -632,7 +650,7 @@ class GPINetNode(Node):
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
-            values = dict(self._stats, dropped=self._slot.dropped, pending=self._slot.pending,
+            values = dict(self._stats, **self._slot_counts(),
                           inputs_missed=sum(g.missed for g in self._gaps))
             if self._cfg.mode == 'pair':
                 values['unpaired'] = self._pairer.unpaired
@@ -664,7 +682,7 @@ class GPINetNode(Node):
             self._worker.join(timeout=30.0)
         if self.context.ok():
             with self._lock:
-                counts = dict(self._stats, dropped=self._slot.dropped,
+                counts = dict(self._stats, **self._slot_counts(),
                               inputs_missed=sum(g.missed for g in self._gaps))
             self.get_logger().info('stopped: ' + ', '.join(f'{k} {v}' for k, v in counts.items()
                                                            if k != 'nonfinite_dropped'))

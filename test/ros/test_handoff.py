@@ -24,6 +24,25 @@ def test_slot_keeps_newest_and_counts_drops():
     assert got == ['c']
 
 
+def test_slot_puts_each_job_in_one_place():
+    """dropped, discarded (by clear), pending or in progress (taken, not finished)."""
+    slot = LatestSlot()
+    assert slot.clear() == 0 and slot.discarded == 0       # nothing pending: nothing lost
+    slot.put('a')
+    assert slot.clear() == 1
+    assert slot.counts() == {'pending': 0, 'in_progress': 0, 'dropped': 0, 'discarded': 1}
+    slot.put('b')
+    assert slot.take(0.01) == 'b'
+    slot.put('c')
+    slot.put('d')
+    assert slot.counts() == {'pending': 1, 'in_progress': 1, 'dropped': 1, 'discarded': 1}
+    slot.finish()
+    assert slot.take(0.01) == 'd' and slot.counts()['in_progress'] == 1
+    assert slot.take(0.01) is None and slot.counts()['in_progress'] == 1   # still on 'd'
+    slot.finish()
+    assert slot.counts() == {'pending': 0, 'in_progress': 0, 'dropped': 1, 'discarded': 1}
+
+
 def test_pairs_within_slop_in_either_order():
     p = StampPairer(50 * MS)
     assert p.add(S, 1000 * MS, 's1') is None
