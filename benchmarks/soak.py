@@ -5,17 +5,22 @@
 
 pair (default): the node with config/outdoor.yaml, the bundled KITTI scans resampled to
 ``--points`` points on both inputs (source = scan i, target = scan i-1, same stamp).
-odometry: the node with config/odometry.yaml (its default local map), fed the synthetic 16-beam
-street sequence (learning/synthetic/sequences.py, 120 scans at 10 Hz) over and over with
-stamps at ``--rate`` Hz, the node's reset service called before each new pass (the street is
-no loop: the next pass starts a new trajectory at the origin).
+odometry: the node with config/odometry_auto.yaml (the product's default: profile auto, its
+default local map), fed the synthetic 16-beam street sequence (learning/synthetic/sequences.py,
+120 scans at 10 Hz) over and over with stamps at ``--rate`` Hz, the node's reset service called
+before each new pass (the street is no loop: the next pass starts a new trajectory at the
+origin), once the node is idle with every scan of the pass received (or none more arrived for
+a second: the rest were lost in transport).
 Publishes at ``--rate`` Hz for ``--minutes`` (or ``--duration`` seconds) and samples once a
 second the node's resident memory (psutil) and its pending / dropped counts (/diagnostics).
 Prints the end-to-end latency percentiles (publish -> result received), the node's own
 latency, the counts and RSS after warm-up vs at the end. Exit code 0 when RSS stays within 10%
 of its post-warm-up value, the pending queue never exceeds one job, results were published,
-no worker error occurred and (odometry) every scan sent was served (published or failed) or
-counted (dropped, skipped, stale); 1 otherwise.
+and (odometry) no worker error occurred and every scan sent is in exactly one bucket: lost in
+transport (sent minus the node's ``received``, counted here) or, on the node's side, one of
+its /diagnostics buckets (processed: published or failed; skipped, errors, stale, dropped
+newest-wins, discarded_by_reset, pending, in_progress; gpinet_ros/ros/node.py); 1 otherwise.
+The node's stamp-gap estimate of the inputs lost (inputs_missed) is printed beside the count.
 Needs the ROS environment (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, AMENT_PREFIX_PATH, a
 ROS_DOMAIN_ID of its own).
 """
@@ -53,14 +58,29 @@ def _street() -> list[np.ndarray]:
     return [s.astype(np.float32) for s in street16().scans]
 
 
-def _settled(diag: dict, sent: int) -> bool:
-    """Every scan sent has reached the node (or been counted lost) and is handled, per its
-    last /diagnostics."""
-    keys = ('processed', 'skipped', 'errors', 'stale', 'dropped')
-    done = sum(int(diag.get(k, 0)) for k in keys)
-    received = int(diag.get('received', -1))
-    seen = received + int(diag.get('inputs_missed', 0)) >= sent
-    return bool(diag) and seen and not int(diag.get('pending', 0)) and done == received
+# where the node says each scan it received went (odometry mode, gpinet_ros/ros/node.py)
+NODE_BUCKETS = ('processed', 'skipped', 'errors', 'stale', 'dropped', 'discarded_by_reset',
+                'pending', 'in_progress')
+
+
+def _idle(diag: dict) -> bool:
+    """The node's last /diagnostics: every scan it received handled, none waiting."""
+    return (bool(diag) and diag.get('pending') == '0' and diag.get('in_progress') == '0'
+            and int(diag['received']) == sum(int(diag.get(k, 0)) for k in NODE_BUCKETS))
+
+
+def _wait_idle(spin, diag: dict, sent: int, quiet_s: float, limit_s: float) -> None:
+    """Spin until the node is idle with all ``sent`` scans received, or idle with no new scan
+    for ``quiet_s`` (the rest are lost in transport), or ``limit_s`` passed."""
+    start = time.monotonic()
+    last, since = None, start
+    while time.monotonic() - start < limit_s:
+        received = diag.get('received')
+        if received != last:
+            last, since = received, time.monotonic()
+        if _idle(diag) and (int(received) >= sent or time.monotonic() - since >= quiet_s):
+            return
+        spin()
 
 
 def _percentiles(values: list[float]) -> str:
@@ -81,15 +101,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--warmup', type=float, default=60.0,
                     help='seconds before the RSS baseline is taken')
     ap.add_argument('--params', default='', help='node params file (default: config/'
-                    'outdoor.yaml for pair, config/odometry.yaml for odometry)')
+                    'outdoor.yaml for pair, config/odometry_auto.yaml for odometry)')
     ap.add_argument('--log', default='', help='node log file (default: a temporary file)')
     ap.add_argument('--json', default='', help='write the figures to this JSON file')
     args = ap.parse_args(argv)
     if args.minutes:
         args.duration = 60.0 * args.minutes
     odometry = args.mode == 'odometry'
-    args.params = args.params or str(REPO / 'config' / f'{"odometry" if odometry else "outdoor"}'
-                                                       '.yaml')
+    args.params = args.params or str(
+        REPO / 'config' / ('odometry_auto.yaml' if odometry else 'outdoor.yaml'))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('AMENT_PREFIX_PATH', os.environ.get('VIRTUAL_ENV', ''))
     os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
@@ -162,10 +182,10 @@ def main(argv: list[str] | None = None) -> int:
             now = time.monotonic()
             if now >= next_pub:
                 if reset is not None and i and i % len(clouds) == 0:     # a new pass
-                    # the node done with the last pass first: a reset discards a pending scan
-                    until = time.monotonic() + 15.0
-                    while time.monotonic() < until and not _settled(diag, i):
-                        rclpy.spin_once(probe, timeout_sec=0.05)
+                    # the node done with the last pass first (a reset discards a pending
+                    # scan: counted, but the pass would lose its end)
+                    _wait_idle(lambda: rclpy.spin_once(probe, timeout_sec=0.05), diag, i,
+                               quiet_s=1.0, limit_s=15.0)
                     future = reset.call_async(Trigger.Request())
                     until = time.monotonic() + 10.0
                     while not future.done() and time.monotonic() < until:
@@ -188,16 +208,19 @@ def main(argv: list[str] | None = None) -> int:
                 next_sample += 1.0
                 if int(now - t0) % 30 == 0:
                     s = samples[-1]
-                    print(f'  t={s[0]:5.0f} s  rss {s[1]:7.1f} MiB  published '
-                          f'{len(latencies)}  dropped {s[3]}  pending {s[2]}', flush=True)
+                    print(f'  t={s[0]:5.0f} s  rss {s[1]:7.1f} MiB  received '
+                          f'{diag.get("received", 0)}  published {diag.get("published", 0)}  '
+                          f'dropped {s[3]}  pending {s[2]}', flush=True)
             if proc.poll() is not None:
                 print(f'node died (exit {proc.returncode}); see {log}', file=sys.stderr)
                 return 1
             rclpy.spin_once(probe, timeout_sec=max(0.0, min(next_pub, next_sample)
                                                    - time.monotonic()))
-        drain = time.monotonic() + 5.0               # results of the last inputs
-        while time.monotonic() < drain or (odometry and int(diag.get('pending', 0))
-                                           and time.monotonic() < drain + 30.0):
+        if odometry:                                 # the last scans handled and counted
+            _wait_idle(lambda: rclpy.spin_once(probe, timeout_sec=0.1), diag, i,
+                       quiet_s=5.0, limit_s=60.0)
+        drain = time.monotonic() + 2.0               # the results of the last inputs
+        while time.monotonic() < drain:
             rclpy.spin_once(probe, timeout_sec=0.1)
         samples.append((time.monotonic() - t0, ps.memory_info().rss / 2 ** 20,
                         int(diag.get('pending', 0)), int(diag.get('dropped', 0))))
@@ -208,11 +231,14 @@ def main(argv: list[str] | None = None) -> int:
         figures = {
             'duration_s': args.duration, 'rate_hz': args.rate, 'points': args.points,
             'pairs_sent': i, 'received_clouds': int(diag.get('received', 0)),
-            'processed': int(diag.get('processed', 0)), 'published': len(latencies),
+            'processed': int(diag.get('processed', 0)),
+            'published': int(diag.get('published', 0)), 'results_received': len(latencies),
             'failed': int(diag.get('failed', 0)), 'errors': int(diag.get('errors', 0)),
             'dropped': int(diag.get('dropped', 0)), 'unpaired': int(diag.get('unpaired', 0)),
             'skipped': int(diag.get('skipped', 0)), 'stale': int(diag.get('stale', 0)),
             'pending_end': int(diag.get('pending', 0)),
+            'in_progress_end': int(diag.get('in_progress', 0)),
+            'discarded_by_reset': int(diag.get('discarded_by_reset', 0)),
             'inputs_missed': int(diag.get('inputs_missed', 0)),
             'resets': resets,
             'max_pending': max_pending, 'rss_after_warmup_mib': round(rss_warm, 1),
@@ -225,9 +251,10 @@ def main(argv: list[str] | None = None) -> int:
             if node_latency else None,
         }
         print(f'pairs sent {i}, clouds received {figures["received_clouds"]}, processed '
-              f'{figures["processed"]}, published {figures["published"]}, dropped (newest '
-              f'wins) {figures["dropped"]}, failed {figures["failed"]}, errors '
-              f'{figures["errors"]}, max pending {max_pending}')
+              f'{figures["processed"]}, published {figures["published"]} (results received '
+              f'here {figures["results_received"]}), dropped (newest wins) '
+              f'{figures["dropped"]}, failed {figures["failed"]}, errors {figures["errors"]}, '
+              f'max pending {max_pending}')
         print(f'end-to-end latency: {_percentiles(latencies)}')
         print(f'RSS after {min(args.warmup, args.duration / 2):.0f} s warm-up {rss_warm:.1f} '
               f'MiB, at the end {rss_end:.1f} MiB ({growth:+.1f}%), max '
@@ -235,16 +262,21 @@ def main(argv: list[str] | None = None) -> int:
         ok = abs(growth) <= 10.0 and max_pending <= 1 and figures['published'] > 0
         rule = 'RSS flat within 10%, pending <= 1, results published'
         if odometry:
-            counted = sum(figures[k] for k in ('processed', 'skipped', 'errors', 'stale',
-                                               'dropped', 'pending_end', 'inputs_missed'))
-            figures['unaccounted'] = i - counted
-            print(f'scans sent {i}: processed {figures["processed"]} (published '
+            received = figures['received_clouds']
+            node_side = sum(int(diag.get(k, 0)) for k in NODE_BUCKETS)
+            figures['lost_in_transport'] = i - received
+            figures['unaccounted'] = received - node_side
+            print(f'scans sent {i}: lost in transport {i - received} (sent - received; the '
+                  f'node\'s stamp-gap estimate: {figures["inputs_missed"]}) + received '
+                  f'{received} = processed {figures["processed"]} (published '
                   f'{figures["published"]}, failed {figures["failed"]}) + dropped '
                   f'{figures["dropped"]} + skipped {figures["skipped"]} + stale '
-                  f'{figures["stale"]} + errors {figures["errors"]} + pending '
-                  f'{figures["pending_end"]} + lost before the node (counted by it from the '
-                  f'stamps) {figures["inputs_missed"]}: {i - counted} unaccounted')
-            ok = ok and figures['errors'] == 0 and counted == i
+                  f'{figures["stale"]} + errors {figures["errors"]} + discarded by reset '
+                  f'{figures["discarded_by_reset"]} + pending {figures["pending_end"]} + in '
+                  f'progress {figures["in_progress_end"]} + {received - node_side} '
+                  'unaccounted')
+            ok = (ok and figures['errors'] == 0 and received == node_side
+                  and 0 <= i - received)
             rule += ', no error, every scan served or counted'
         print('PASS' if ok else 'FAIL', f'({rule})')
         if args.json:
