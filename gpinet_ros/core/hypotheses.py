@@ -4,8 +4,9 @@
 IRLS; the rest of this module compares hypotheses: whether two poses are `distinct` (further
 apart than the success thresholds), which hypotheses of an estimate are distinct from each
 other (`distinct_order`), whether a distinct hypothesis is the same solution from another seed
-(`same_mode`), and how well the best hypothesis of another mode is supported (`score_gap`).
-core/decision.py reads these; core/pipeline.py runs them.
+(`same_mode`), how well the best hypothesis of another mode is supported (`score_gap`), and
+where a repeating scene's twins of a pose would lie (`twin_starts`). core/decision.py reads
+these; core/pipeline.py runs them.
 """
 
 from __future__ import annotations
@@ -82,6 +83,29 @@ def refine_hypothesis(corr: np.ndarray, T: np.ndarray, nsm: NSMConfig) -> np.nda
         T1, _ = refine_pose(c[..., :3], c[..., 3:], T0, nsm.inlier_threshold,
                             nsm.refine_iterations)
     return T1[0].double().numpy()
+
+
+# Twins of a pose in a repeating scene (shelves, a colonnade, the bays of a car park): the
+# scene repeats along the translations its surfaces constrain least, so ICP started that many
+# overlap radii away along the two weakest ones, both ways, reaches the next repeat. The
+# FPFH hypotheses need not contain it: a narrow view of a repeat has as much support one bay
+# over as here.
+TWIN_SHIFT_RADII = (4.0, 8.0)
+TWIN_DIRECTIONS = 2
+
+
+def twin_starts(T: np.ndarray, tgt_normals: np.ndarray, overlap_radius: float) -> np.ndarray:
+    """(2 x TWIN_DIRECTIONS x len(TWIN_SHIFT_RADII), 4, 4) ICP starts for twins of T: T moved
+    in the target frame along the least constrained translations of the target's normals."""
+    _, vectors = np.linalg.eigh(tgt_normals.T @ tgt_normals)
+    out = []
+    for e in vectors.T[:TWIN_DIRECTIONS]:
+        for k in TWIN_SHIFT_RADII:
+            for sign in (1.0, -1.0):
+                S = np.array(T, dtype=np.float64)
+                S[:3, 3] += sign * k * overlap_radius * e
+                out.append(S)
+    return np.stack(out)
 
 
 def distinct(T_a: np.ndarray, T_b: np.ndarray, max_deg: float, max_m: float) -> bool:

@@ -21,7 +21,7 @@ from .decision import Attempt, Candidate, decide, decision_params
 from .features import CloudFeatures, compute_features, with_keypoints
 from .geometry import inlier_labels
 from .hypotheses import (distinct, distinct_order, estimate_pose, InlierScorer, load_scorer,
-                         refine_hypothesis, same_mode, score_gap)
+                         refine_hypothesis, same_mode, score_gap, twin_starts)
 from .profiles import AUTO
 from .refine import icp_within_correction
 from .result import Hypothesis, RegistrationResult
@@ -156,6 +156,12 @@ class Registrator:
             best, rivals, promoted = rules.promote(best, rivals, p)
             if promoted:
                 contested, doubt, gap = True, None, self._score_gap(best)
+        if best.ok and (rules.is_unsure(best.chosen, p) or contested):
+            # twins only judge the final choice, never replace it: a probe's pose is no
+            # estimate, and one fitting better than the choice makes it ambiguous all the same
+            t0 = time.perf_counter()
+            rivals = rivals + self._twins(best, rivals)
+            timings['twins'] = 1e3 * (time.perf_counter() - t0)
         return self._result(best, attempts, rivals, timings, doubt, contested, gap, capped)
 
     # --- private steps ------------------------------------------------------------------------
@@ -251,6 +257,27 @@ class Registrator:
                                far=far, known=kept)
             if cand is not None and not self._near_any(cand.transform, kept):
                 out.append(cand)
+        return out
+
+    def _twins(self, attempt: Attempt, rivals: list[Candidate]) -> list[Candidate]:
+        """The chosen pose's twins a repeating scene allows (hypotheses.twin_starts), each
+        refined by ICP and verified like a rival; those ICP brings back to the chosen pose or a
+        known rival are dropped unverified. An unsure or contested pose is ambiguous when one
+        verifies as well (decision.rival_of); a twin is never promoted in its place."""
+        chosen = attempt.chosen
+        kept = [chosen.transform] + [c.transform for c in rivals]
+        out: list[Candidate] = []
+        for S in twin_starts(chosen.transform, attempt.tgt.normals,
+                             self.config.acceptance.overlap_radius):
+            T, _ = self._icp(attempt.src, attempt.tgt, S)
+            if not np.isfinite(T).all() or self._near_any(T, kept):
+                continue
+            kept.append(T)
+            away = np.linalg.norm(T[:3, 3] - chosen.transform[:3, 3])
+            cand = self._verified(attempt.src, attempt.tgt, attempt.corr, T,
+                                  chosen.agreement, 'icp')
+            out.append(dataclasses.replace(cand, origin=f'a twin {away:.2f} m along the least '
+                                                        'constrained translation'))
         return out
 
     def _judge(self, src: CloudFeatures, tgt: CloudFeatures, corr: np.ndarray,

@@ -22,7 +22,9 @@ def _rot_z(deg):
 
 # (name, [(scan index, stamp offset s, yaw of the scan's points deg)])
 SCENARIOS = [
-    ('skipped 0->2->5', [(0, 0.0, 0), (2, 0.2, 0), (5, 0.5, 0)]),
+    # two scans dropped once the spacing is known (the first spacing is the sensor's period:
+    # a drop before it is indistinguishable from a slower sensor)
+    ('skipped 1->4', [(0, 0.0, 0), (1, 0.1, 0), (4, 0.4, 0), (5, 0.5, 0)]),
     ('2 s pause', [(0, 0.0, 0), (1, 0.1, 0), (2, 0.2, 0), (3, 2.3, 0), (4, 2.4, 0)]),
     ('one scan rotated 90 deg', [(0, 0.0, 0), (1, 0.1, 0), (2, 0.2, 90), (3, 0.3, 0),
                                  (4, 0.4, 0)]),
