@@ -381,6 +381,7 @@ def test_unsure_pose_without_rivals_is_doubted_by_the_wider_search(indoor, found
 
     reg._attempt = lambda *args, **kw: first
     reg._rivals = lambda *args, **kw: []            # no runner-up comes near
+    reg._twins = lambda *args, **kw: []             # nor a twin (tested on its own)
     reg._escalate = escalate
     res = reg.register_features(clouds, clouds)
     assert searched == (['keypoints'] if doubt else [])
@@ -430,6 +431,7 @@ def test_sure_pose_with_a_close_runner_up_is_checked_against_it(indoor, support,
     reg = Registrator(indoor.config)
     reg._attempt = lambda *args, **kw: first
     reg._rivals = rivals
+    reg._twins = lambda *args, **kw: []
     res = reg.register_features(clouds, clouds)
     # a contested sure pose: a bounded number of runner-ups, which may keep far ICP poses
     assert consulted == ([] if outcome == 'unchecked' else [(True, eff.rival_tries)])
@@ -437,6 +439,72 @@ def test_sure_pose_with_a_close_runner_up_is_checked_against_it(indoor, support,
     assert res.success is (outcome != 'ambiguous'), res.message
     assert ('promoted over the first choice' in res.message) is (outcome == 'promoted')
     assert ('ambiguous' in res.message) is (outcome == 'ambiguous')
+
+
+@pytest.mark.parametrize('chosen_conf,support,twin_conf,twin_tight,outcome', [
+    (0.85, (10, 1), 0.80, 0.93, 'ambiguous'),   # unsure, a twin verifies about as well
+    (0.85, (10, 1), 0.95, 0.93, 'ambiguous'),   # ... or better: never promoted in its place
+    (0.85, (10, 1), 0.40, 0.93, 'ok'),          # the twin verifies far lower
+    (0.99, (10, 9), 0.97, 0.93, 'ambiguous'),   # sure but contested (a repetitive scene)
+    (0.99, (10, 1), 0.97, 0.93, 'unchecked'),   # sure, uncontested: one verification only
+])
+def test_a_twin_along_the_least_constrained_translation_makes_a_pose_ambiguous(
+        indoor, chosen_conf, support, twin_conf, twin_tight, outcome):
+    """Shelves, bays and colonnades repeat: an unsure or contested pose must beat its twins
+    (ICP started along the target's least constrained translations, hypotheses.twin_starts)
+    as it beats its rivals; a twin never replaces it, and a sure uncontested pose pays for
+    no twin search."""
+    clouds = SimpleNamespace(constraint=0.3, timings_ms={})
+    first_T = make_transform(np.eye(3), np.zeros(3))
+    twin_T = make_transform(np.eye(3), np.array([0.7, 0.0, 0.0]))
+    rival_T = make_transform(np.eye(3), np.array([5.0, 0.0, 0.0]))
+    estimate = SimpleNamespace(hypotheses=np.stack([first_T, rival_T]),
+                               support=np.array(support), agreement=1.0)
+
+    def candidate(T, conf, tight, origin=''):
+        return Candidate(T, np.zeros((10, 6), np.float32), np.ones(10, bool), 1.0, 'icp',
+                         _verified(conf, tight), '', origin)
+
+    first = Attempt('first', clouds, clouds, np.zeros((10, 6), np.float32), estimate,
+                    candidate(first_T, chosen_conf, 0.93))
+    probed = []
+
+    def twins(attempt, rivals):
+        probed.append(attempt.chosen.transform[0, 3])
+        return [candidate(twin_T, twin_conf, twin_tight, 'a twin 0.70 m along the least '
+                                                         'constrained translation')]
+
+    reg = Registrator(with_overrides(indoor.config, {'effort.doubt_unsure': False}))
+    reg._attempt = lambda *args, **kw: first
+    reg._rivals = lambda *args, **kw: [candidate(rival_T, 0.05, 0.5)]
+    reg._twins = twins
+    res = reg.register_features(clouds, clouds)
+    assert probed == ([] if outcome == 'unchecked' else [0.0])
+    assert res.transform[0, 3] == 0.0                     # the twin never replaces the pose
+    assert res.success is (outcome != 'ambiguous'), res.message
+    assert ('ambiguous' in res.message and 'a twin 0.70 m' in res.message) is (
+        outcome == 'ambiguous'), res.message
+
+
+def test_twin_starts_move_along_the_least_constrained_translations():
+    """A corridor along y (walls facing x, a floor facing z) constrains y least, then x: the
+    starts lie along +-y and +-x at 4 and 8 overlap radii."""
+    from gpinet_ros.core.hypotheses import TWIN_SHIFT_RADII, twin_starts
+
+    rng = np.random.default_rng(0)
+    normals = np.concatenate([np.tile([1.0, 0, 0], (300, 1)), np.tile([0, 0, 1.0], (500, 1))])
+    normals += rng.normal(0, 0.05, normals.shape)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    T = make_transform(np.eye(3), np.array([1.0, 2.0, 3.0]))
+    starts = twin_starts(T, normals, 0.1)
+    moves = starts[:, :3, 3] - T[:3, 3]
+    assert len(starts) == 2 * 2 * len(TWIN_SHIFT_RADII)
+    assert np.allclose(starts[:, :3, :3], np.eye(3))
+    lengths = sorted(np.round(np.linalg.norm(moves, axis=1), 6))
+    assert lengths == sorted([0.1 * k for k in TWIN_SHIFT_RADII] * 4)
+    first, second = np.abs(moves[:4] / np.linalg.norm(moves[:4], axis=1, keepdims=True)), \
+        np.abs(moves[4:] / np.linalg.norm(moves[4:], axis=1, keepdims=True))
+    assert (first[:, 1] > 0.99).all() and (second[:, 0] > 0.95).all()
 
 
 def test_symmetric_room_registers_to_the_true_pose(indoor):
