@@ -60,6 +60,11 @@ FREE_SPACE_MARGIN_RADII = 2.0
 # 16-beam LiDAR is 2 degrees).
 FREE_SPACE_BIN_MAX_DEG = 5.0
 FREE_SPACE_SELF_POINTS = 4000       # the target's own sample for its self-violation
+# raw points binned into the image, a stride sample: a LiDAR or camera frame puts several rays
+# into each bin of twice its angular step, and binning 75k-125k points per scan cost 5-25 ms
+# (on a depth camera's odometry 42.7 -> 71.2 ms per scan); a third of them leaves each bin its
+# nearest surface within the ray spacing, and the self-violation is measured on the same image
+FREE_SPACE_IMAGE_POINTS = 30000
 FEATURE_NAMES = ('overlap', 'tight_share', 'normal_agreement', 'free_space_excess',
                  'structure_tight_share')
 
@@ -224,6 +229,7 @@ def free_space_view(tgt: CloudFeatures, finest_bin_deg: float, margin: float) ->
         bin_deg = (min(FREE_SPACE_BIN_MAX_DEG, max(finest_bin_deg, 2.0 * step))
                    if math.isfinite(step) else finest_bin_deg)
         raw = tgt.points if tgt.raw is None else tgt.raw
+        raw = np.take(raw, _stride_sample(len(raw), FREE_SPACE_IMAGE_POINTS), axis=0)
         image = range_image(raw @ model.frame.T, bin_deg)
         own = np.take(tgt.points, _stride_sample(len(tgt.points), FREE_SPACE_SELF_POINTS),
                       axis=0)

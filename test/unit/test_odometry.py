@@ -147,8 +147,8 @@ def test_prepare_next_builds_the_next_targets_maps_and_changes_no_pose(kitti_sca
 
 def test_free_space_view_is_built_once_per_cloud_and_equals_the_direct_test(kitti_scans, rng):
     from gpinet_ros.core.features import prepare_cloud, range_image
-    from gpinet_ros.core.verification import (FREE_SPACE_MARGIN_RADII, free_space_violation,
-                                              prepare_free_space)
+    from gpinet_ros.core.verification import (FREE_SPACE_IMAGE_POINTS, FREE_SPACE_MARGIN_RADII,
+                                              free_space_violation, prepare_free_space)
 
     cfg = profile_config('outdoor')
     tgt = prepare_cloud(kitti_scans[0][1], cfg)
@@ -157,8 +157,9 @@ def test_free_space_view_is_built_once_per_cloud_and_equals_the_direct_test(kitt
     src = tgt.points[::5] + rng.normal(0.0, 0.5, (len(tgt.points[::5]), 3))
     margin = FREE_SPACE_MARGIN_RADII * cfg.acceptance.overlap_radius
     looked = src[tgt.sensor.looked(src)]
+    step = -(-len(tgt.raw) // FREE_SPACE_IMAGE_POINTS)     # the image's stride sample
     direct = free_space_violation(looked @ view.frame.T,
-                                  range_image(tgt.raw @ view.frame.T, view.bin_deg),
+                                  range_image(tgt.raw[::step] @ view.frame.T, view.bin_deg),
                                   view.bin_deg, margin)
     assert view.violation(src, margin) == direct and direct[1] > 0
 
