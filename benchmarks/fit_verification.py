@@ -17,8 +17,8 @@ An L2-regularised logistic regression (Newton steps, numpy) maps the measurement
 probability. Writes the model to WEIGHTS/verification_<profile>.json (what the pipeline
 loads: the coefficients, the feature names, the splits and poses it was fitted on, the date
 and the command; --weights '' writes none), prints the coefficients, and writes the labelled
-samples to OUT/verification_calib_<profile>.json. The shipped files hold the calib-only fit
-(results/fit_verification.txt).
+samples to OUT/verification_calib_<profile>.json. The shipped files: outdoor fitted on calib
+plus the sensor classes, indoor on calib alone (results/fit_verification.txt says why).
 """
 
 from __future__ import annotations
@@ -32,13 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gpinet_ros.core.auto import resolve_auto
 from gpinet_ros.core.config import profile_config
 from gpinet_ros.core.profiles import AUTO
 from gpinet_ros.core.pipeline import Registrator
 from gpinet_ros.core.verification import FEATURE_NAMES, model_inputs, VerificationModel
 from gpinet_ros.learning.sensor_sets import CLASSES, sensor_pairs
 from gpinet_ros.learning.verification_sets import candidates, labelled_pairs
+
+from .bench_sensors import Registrators
 
 
 def fit_logistic(X: np.ndarray, y: np.ndarray, l2: float = 0.05,
@@ -86,21 +87,13 @@ def collect_sensors(split: str, log=print) -> dict[str, list]:
     """Judged poses of every sensor class's pairs of `split`, each pair under the config that
     the default profile `auto` resolves for it (as gpinet-register runs it), grouped by the
     resolved profile: a profile's model judges whatever resolves to it."""
-    made: dict = {}
-
-    def registrator(pair):
-        config, _ = resolve_auto(profile_config(AUTO), pair.src, pair.tgt)
-        if config not in made:
-            made.clear()
-            made[config] = Registrator(config)
-        return made[config]
-
+    registrators = Registrators(AUTO, {})
     by_profile: dict[str, list] = {}
     rng = np.random.default_rng(3)
     for name in CLASSES:
         for pair in sensor_pairs(name, split):
             try:
-                reg = registrator(pair)
+                reg = registrators.for_pair(pair.src, pair.tgt)
             except ValueError as exc:       # no measurable scale
                 log(f'  {pair.name:32s} skipped: {exc}', file=sys.stderr)
                 continue

@@ -153,7 +153,7 @@ class AcceptanceConfig:
                                     'said, for fused fragments and maps)')
     # one value for every sensor: the excess over the target's own resampling means the same
     # on all of them (correct calibration poses of every sensor class stay under 0.025:
-    # results/verification_calib_<profile>.json)
+    # doc/sensors.md, "The free-space test from the sensor model")
     max_free_space: float = _param(0.06, 'verification: veto when the share of the source '
                                          "in the target's free space exceeds the target's "
                                          'own resampling by more than this', 0.0, 1.0)

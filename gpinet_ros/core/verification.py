@@ -33,7 +33,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -234,8 +234,7 @@ def free_space_view(tgt: CloudFeatures, finest_bin_deg: float, margin: float) ->
         own = np.take(tgt.points, _stride_sample(len(tgt.points), FREE_SPACE_SELF_POINTS),
                       axis=0)
         view = FreeSpaceView('', bin_deg, model.frame, image, 0.0, model)
-        view = FreeSpaceView('', bin_deg, model.frame, image, view.violation(own, margin)[0],
-                             model)
+        view = replace(view, self_violation=view.violation(own, margin)[0])
     views[key] = view
     return view
 
